@@ -1,0 +1,266 @@
+"""The front door: follow branches, locate folds, trace folds in two parameters.
+
+>>> from contin.models import drillstring
+>>> from contin import continuation
+>>> m = drillstring.pendulum(convention="printed")
+>>> branches = continuation.follow(m, "Omega2", start=4.0, stop=7.0)
+>>> branches["stick-slip"].special_points("fold")[0].parameters["Omega2"]   # 5.2262888049...
+
+The algorithm is in :mod:`contin.pseudo_arclength`, the problems (one per
+kind of object) in :mod:`contin.problems`, the flow maps in :mod:`contin.flow`.
+"""
+from __future__ import annotations
+
+import math
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from . import pseudo_arclength as pal
+from .branch import Branch, SpecialPoint
+from .errors import ConvergenceError, NoSolution, OptionError, ParameterError
+from .flow import IntegrationOptions
+from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
+from .options import ContinuationOptions
+from .problems import Cycle, FixedPoint, Grazing, Problem
+from .summary import hermite_extrema
+from .system import System
+
+_KINDS = {FixedPointObject: FixedPoint, CycleObject: Cycle, GrazingObject: Grazing}
+_PROBLEMS: dict[tuple, Problem] = {}
+
+
+def problem(model: HybridModel, obj: str, integration: IntegrationOptions | None = None) -> Problem:
+    """The (cached) problem of object ``obj`` of ``model``."""
+    integration = integration or IntegrationOptions()
+    if obj not in model.objects:
+        raise ParameterError(f"unknown object {obj!r} for model {model.name}; "
+                             f"known: {', '.join(model.objects)}")
+    key = (model.fingerprint(), obj, integration.key())
+    if key not in _PROBLEMS:
+        decl = model.objects[obj]
+        _PROBLEMS[key] = _KINDS[type(decl)](model, obj, integration)
+    prob = _PROBLEMS[key]
+    if prob.model is not model:
+        # same equations, other base values: share the compiled functions
+        clone = object.__new__(type(prob))
+        clone.__dict__.update(prob.__dict__)
+        clone.model = model
+        prob = clone
+    return prob
+
+
+# ---------------------------------------------------------------------- helpers
+def _check_param(model: HybridModel, name: str) -> None:
+    model.index(name)
+
+
+def _bounds(model: HybridModel, name: str, start: float, stop: float) -> tuple[float, float]:
+    q = model.parameters[name]
+    q.check(start)
+    q.check(stop)
+    return (min(start, stop), max(start, stop))
+
+
+def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
+           opts: ContinuationOptions) -> tuple[System, np.ndarray]:
+    u0 = prob.guess(values)
+    system = System(prob, values, free)
+    try:
+        y0, _ = pal.solve_at(system, system.pack(u0), opts)
+    except ConvergenceError as e:
+        raise NoSolution(f"no {prob.obj_name} found at "
+                         + ", ".join(f"{n}={values[n]:.10g}" for n in free) + f" ({e})") from None
+    return system, y0
+
+
+def _make_branch(system: System, tr: pal.Trace) -> Branch:
+    prob = system.problem
+    model = system.model
+    Y = np.array(tr.Y)
+    U = Y[:, : system.n_u]
+    P = np.array([system.params(y) for y in Y])
+    X, t, G, Gd, S, H = prob.batch_pointdata(U, P)
+    npts = len(Y)
+    ncol = X.shape[1] // npts
+    nS = S.shape[1] // npts
+    nH = H.shape[1] // npts
+    summaries: dict[str, list[float]] = {}
+    stable, mults = [], []
+    stop_reason = tr.stop_reason
+    keep = npts
+    for i in range(npts):
+        sc = prob.scalars(U[i])
+        c0 = i * ncol
+        seg_bounds = []
+        c = c0
+        for k in prob.segment_samples:
+            seg_bounds.append((c, c + k))
+            c += k
+        for j, name in enumerate(prob.observable_names):
+            hi, lo = -math.inf, math.inf
+            for a, b in seg_bounds:
+                h_, l_ = hermite_extrema(t[0, a:b], G[j, a:b], Gd[j, a:b])
+                hi, lo = max(hi, h_), min(lo, l_)
+            sc[f"{name}_max"] = hi
+            sc[f"{name}_min"] = lo
+            sc[f"{name}_start"] = float(G[j, c0])
+        for k, v in sc.items():
+            summaries.setdefault(k, []).append(v)
+        st, mu = prob.stability(S[:, i * nS:(i + 1) * nS])
+        stable.append(st)
+        mults.append(mu)
+        if nH and np.min(H[:, i * nH:(i + 1) * nH]) < -1e-8 and keep == npts:
+            keep = i
+    labels = [""] * npts
+    special = []
+    for ev in tr.events:
+        labels[ev.index] = ev.label
+    if keep < npts:
+        p = P[keep]
+        stop_reason = (f"orbit crosses a switching surface inside a segment (virtual beyond here) at "
+                       + ", ".join(f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx)))
+    width = max(len(m) for m in mults)
+    M = np.full((npts, width), np.nan, complex)
+    for i, m in enumerate(mults):
+        M[i, : len(m)] = m
+    b = Branch(model=model.name, variant=model.variant, object=prob.obj_name, kind=prob.kind,
+               free=system.free, parameter_names=list(model.parameters),
+               unknown_names=prob.unknown_names + system.free[1:] * 0, P=P[:keep], U=U[:keep],
+               summaries={k: np.array(v[:keep]) for k, v in summaries.items()},
+               stable=stable[:keep], multipliers=M[:keep],
+               newton_iterations=tr.newton_iterations[:keep], labels=labels[:keep], special=[],
+               stop_reason=stop_reason, problem=prob)
+    for ev in tr.events:
+        if ev.index < keep:
+            b.special.append(SpecialPoint(ev.label, ev.kind, ev.index, b.parameters_at(ev.index),
+                                          b.point_summary(ev.index), ev.message))
+    return b
+
+
+# ---------------------------------------------------------------------- public API
+def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
+           stop: float | None = None, options: ContinuationOptions | None = None,
+           integration: IntegrationOptions | None = None) -> Branch:
+    """Follow object ``obj`` in parameter ``param`` from ``start`` towards ``stop``.
+
+    The other parameters keep the model's base values.  Where the object
+    does not exist at ``start`` the branch is sought from ``stop`` instead
+    (traced towards ``start``).  The branch ends at ``stop``, at a terminal
+    special point (e.g. the non-smooth fold), where the corrector fails, or
+    after ``options.max_points``; ``Branch.stop_reason`` says which.
+
+    Raises
+    ------
+    ParameterError
+        Unknown parameter, or ``start``/``stop`` outside its allowed range.
+    NoSolution
+        The object exists at neither end.
+    """
+    options = options or ContinuationOptions()
+    _check_param(model, param)
+    start = model.values[param] if start is None else start
+    if stop is None:
+        raise OptionError("branch: stop is required (the value of the parameter where to end)")
+    lo, hi = _bounds(model, param, start, stop)
+    if lo == hi:
+        raise OptionError(f"branch: start and stop of {param} are equal ({start:g})")
+    prob = problem(model, obj, integration)
+    try:
+        values = model.validate({param: start})
+        system, y0 = _start(prob, values, [param], options)
+        direction = 1.0 if stop > start else -1.0
+    except NoSolution as first:
+        try:
+            values = model.validate({param: stop})
+            system, y0 = _start(prob, values, [param], options)
+        except (NoSolution, ParameterError):
+            raise first from None
+        direction = 1.0 if start > stop else -1.0
+    tr = pal.trace(system, y0, direction, [(lo, hi)], options)
+    return _make_branch(system, tr)
+
+
+def follow(model: HybridModel, param: str, start: float | None = None, stop: float | None = None,
+           objects: Iterable[str] | None = None, options: ContinuationOptions | None = None,
+           integration: IntegrationOptions | None = None) -> dict[str, Branch]:
+    """Branches of several objects (default: all the model declares) in ``param``.
+
+    Objects that exist nowhere on the interval are left out of the result;
+    :func:`branch` raises for them instead.
+    """
+    names = list(model.objects) if objects is None else list(objects)
+    out: dict[str, Branch] = {}
+    for name in names:
+        try:
+            out[name] = branch(model, name, param, start, stop, options, integration)
+        except NoSolution:
+            if objects is not None and len(names) == 1:
+                raise
+    return out
+
+
+def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | None = None,
+                obj: str | None = None, label: str = "fold",
+                options: ContinuationOptions | None = None,
+                integration: IntegrationOptions | None = None) -> SpecialPoint:
+    """The first special point ``label`` met when following ``obj`` from the base value of
+    ``param``, upwards then downwards, within ``bounds`` (default: the allowed range).
+
+    ``obj`` defaults to the model's first cycle object.
+
+    Raises
+    ------
+    NoSolution
+        No such point in the range (the message says how each direction ended).
+    """
+    _check_param(model, param)
+    if obj is None:
+        cycles = [n for n, d in model.objects.items() if isinstance(d, CycleObject)]
+        if not cycles:
+            raise ParameterError(f"model {model.name} declares no cycle object")
+        obj = cycles[0]
+    q = model.parameters[param]
+    base = model.values[param]
+    if bounds is None:
+        lo, hi = q.low, q.high
+        lo = lo if not q.low_open else (lo + 1e-9 * max(1.0, abs(lo)) if lo != 0 else 1e-9 * max(1.0, abs(base)))
+        hi = hi if not q.high_open else hi - 1e-9 * max(1.0, abs(hi))
+    else:
+        lo, hi = float(bounds[0]), float(bounds[1])
+        if not lo < hi:
+            raise OptionError(f"locate_fold: bounds must satisfy low < high, got ({lo:g}, {hi:g})")
+        q.check(lo)
+        q.check(hi)
+    reasons = []
+    for stop in (hi, lo):
+        if stop == base:
+            continue
+        start = min(max(base, lo), hi)
+        if start == stop:
+            continue
+        try:
+            b = branch(model, obj, param, start, stop, options, integration)
+        except NoSolution as e:
+            reasons.append(str(e))
+            continue
+        sp = b.special_points(label)
+        if sp:
+            return sp[0]
+        reasons.append(f"towards {param}={stop:g}: {b.stop_reason}")
+    raise NoSolution(f"no {label} of {obj} in {param} within [{lo:g}, {hi:g}]: " + "; ".join(reasons))
+
+
+def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
+               bounds: tuple[float, float] | None = None, obj: str | None = None,
+               direction: int = 0, options: ContinuationOptions | None = None,
+               integration: IntegrationOptions | None = None) -> Branch:
+    """Continue a located special point (e.g. the non-smooth fold) in a second parameter.
+
+    The defining system is the object's residual plus the monitor that
+    vanishes at ``fold``; the free parameters are ``param`` (primary) and the
+    parameter the fold was located in.  ``direction`` = +1/-1 traces one way
+    from the fold; 0 (default) traces both ways within ``bounds`` and joins the
+    two halves into one branch, ordered by increasing ``param``.
+    """
+    raise NotImplementedError("fold_curve is built in issue 3")

@@ -1,0 +1,108 @@
+"""Flow maps of a mode, as CasADi ``SX`` expressions.
+
+The flow ``phi(x0, T; p)`` of a smooth vector field over an unknown time ``T``
+is built with a fixed number of macro steps of the extrapolated (Gragg-
+Bulirsch-Stoer) midpoint rule.  The step is ``T / steps``, so the discrete map
+is a smooth function of ``(x0, T, p)`` and its Jacobians, obtained by
+algorithmic differentiation of the expression, are exact derivatives of the
+map that is solved.  Nothing is compiled: the expressions are evaluated by
+CasADi's ``SX`` virtual machine, which costs tens of microseconds per call for
+the sizes used here (see ``docs/design.md``).
+
+Accuracy is set by :class:`IntegrationOptions`.  The default (10 macro steps
+of order 12) integrates a 5 s slip arc of the drill-string pendulum to about
+3e-12, enough to place folds within 1e-10 of their closed form.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Sequence
+
+import casadi as ca
+
+from .errors import OptionError
+
+Field = Callable[[ca.SX, ca.SX], ca.SX]
+
+
+@dataclasses.dataclass(frozen=True)
+class IntegrationOptions:
+    """Accuracy of the flow maps.
+
+    Parameters
+    ----------
+    steps : int
+        Macro steps per shooting segment (default 10).
+    sequence : tuple of int
+        Step-number sequence of the extrapolated midpoint rule; its length
+        ``k`` gives order ``2k`` (default (2, 4, 6, 8, 10, 12): order 12).
+    dense_steps : int
+        Samples per segment for orbit summaries (max/min) and plotted orbits
+        (default 64, order-8 steps).
+    """
+
+    steps: int = 10
+    sequence: tuple[int, ...] = (2, 4, 6, 8, 10, 12)
+    dense_steps: int = 64
+    dense_sequence: tuple[int, ...] = (2, 4, 6, 8)
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "dense_steps"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= 10000:
+                raise OptionError(f"integration option {name} must be an integer in [1, 10000], got {v!r}")
+        for name in ("sequence", "dense_sequence"):
+            seq = tuple(getattr(self, name))
+            if not seq or any((not isinstance(n, int)) or n < 1 for n in seq) or \
+                    any(b <= a for a, b in zip(seq, seq[1:])):
+                raise OptionError(f"integration option {name} must be increasing positive "
+                                  f"integers, got {seq!r}")
+            object.__setattr__(self, name, seq)
+
+    def key(self) -> str:
+        return f"gbs{self.steps}x{'-'.join(map(str, self.sequence))}" \
+               f"/d{self.dense_steps}x{'-'.join(map(str, self.dense_sequence))}"
+
+
+def extrapolated_midpoint_step(f: Field, x: ca.SX, h: ca.SX, p: ca.SX,
+                               sequence: Sequence[int]) -> ca.SX:
+    """One step of length ``h`` of the extrapolated midpoint rule.
+
+    Richardson extrapolation in ``(h/n)**2`` of Gragg's midpoint rule with
+    ``n`` substeps for each ``n`` in ``sequence`` (Hairer, Norsett & Wanner,
+    *Solving ODEs I*, II.9); order ``2 * len(sequence)``.
+    """
+    f0 = f(x, p)
+    rows = []
+    for n in sequence:
+        hn = h / n
+        z0, z1 = x, x + hn * f0
+        for _ in range(n - 1):
+            z0, z1 = z1, z0 + 2 * hn * f(z1, p)
+        rows.append([z1])
+    for i in range(1, len(sequence)):
+        for j in range(1, i + 1):
+            r = (sequence[i] / sequence[i - j]) ** 2
+            prev = rows[i][j - 1]
+            rows[i].append(prev + (prev - rows[i - 1][j - 1]) / (r - 1))
+    return rows[-1][-1]
+
+
+def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
+                sequence: Sequence[int]) -> list[ca.SX]:
+    """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T``."""
+    h = T / steps
+    xs = [x0]
+    for _ in range(steps):
+        xs.append(extrapolated_midpoint_step(f, xs[-1], h, p, sequence))
+    return xs
+
+
+def flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions) -> ca.SX:
+    """The shooting flow map ``x(T)`` from ``x(0) = x0`` (an ``SX`` expression)."""
+    return flow_points(f, x0, T, p, opts.steps, opts.sequence)[-1]
+
+
+def dense_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions) -> list[ca.SX]:
+    """Samples of the orbit for summaries and plots (``dense_steps + 1`` states)."""
+    return flow_points(f, x0, T, p, opts.dense_steps, opts.dense_sequence)

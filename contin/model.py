@@ -1,0 +1,330 @@
+"""Symbolic declaration of a hybrid (piecewise-smooth) dynamical system.
+
+A :class:`HybridModel` holds
+
+* states and parameters (CasADi ``SX`` symbols; parameters carry a default,
+  a unit and an allowed range),
+* modes: one smooth vector field ``x' = f(x, p)`` each,
+* switching surfaces: a guard ``h(x, p)`` whose zero is the surface, with the
+  crossing direction that triggers it,
+* transitions: (mode, surface) -> target mode, with a reset map (identity by
+  default),
+* observables: named scalar expressions summarised along orbits (max/min),
+* objects: the solutions to follow (fixed point of a mode, periodic orbit
+  through a sequence of modes, grazing orbit).
+
+Nothing here knows about any particular application; see ``models/`` for
+declarations that use this module.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from typing import Callable, Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .errors import ModelError, ParameterError
+
+Guess = Callable[[Mapping[str, float]], np.ndarray]
+
+
+@dataclasses.dataclass(frozen=True)
+class Parameter:
+    """A model parameter.
+
+    Parameters
+    ----------
+    name : str
+        Name used in the API, the CLI and files.
+    default : float
+        Base value.
+    unit : str
+        Physical unit, for labels.
+    low, high : float
+        Allowed range.  ``low_open``/``high_open`` make the bound exclusive.
+    """
+
+    name: str
+    default: float
+    unit: str = ""
+    low: float = -math.inf
+    high: float = math.inf
+    low_open: bool = False
+    high_open: bool = False
+    description: str = ""
+
+    def range_text(self) -> str:
+        lo = "(" if self.low_open else "["
+        hi = ")" if self.high_open else "]"
+        return f"{lo}{self.low:g}, {self.high:g}{hi}"
+
+    def contains(self, value: float) -> bool:
+        if not math.isfinite(value):
+            return False
+        if value < self.low or (self.low_open and value == self.low):
+            return False
+        if value > self.high or (self.high_open and value == self.high):
+            return False
+        return True
+
+    def check(self, value: float) -> float:
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(
+                f"parameter {self.name} must be a number, got {value!r}"
+            ) from None
+        if not self.contains(v):
+            raise ParameterError(
+                f"parameter {self.name} = {v!r} is outside its allowed range "
+                f"{self.range_text()}{(' ' + self.unit) if self.unit else ''}"
+            )
+        return v
+
+
+@dataclasses.dataclass(frozen=True)
+class Mode:
+    name: str
+    field: ca.SX
+
+
+@dataclasses.dataclass(frozen=True)
+class Surface:
+    """A switching surface ``guard(x, p) = 0``.
+
+    ``direction`` is -1 when the surface is crossed with ``guard`` decreasing
+    (positive before, negative after), +1 for increasing.  ``tangency_label``
+    names the special point where an orbit reaches the surface tangentially
+    (e.g. ``"fold"``).
+    """
+
+    name: str
+    guard: ca.SX
+    direction: int
+    tangency_label: str
+    description: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class Transition:
+    source: str
+    surface: str
+    target: str
+    reset: ca.SX
+
+
+@dataclasses.dataclass(frozen=True)
+class Constraint:
+    """A parameter-dependent condition: ``check(values)`` returns a message or None."""
+
+    check: Callable[[Mapping[str, float]], str | None]
+
+
+@dataclasses.dataclass(frozen=True)
+class FixedPointObject:
+    """Equilibrium of one mode's vector field."""
+
+    name: str
+    mode: str
+    guess: Guess
+
+
+@dataclasses.dataclass(frozen=True)
+class CycleObject:
+    """Periodic orbit through ``modes`` in order, each ending on its transition surface.
+
+    ``guess(values)`` returns a state on the surface where the first segment
+    starts; the engine simulates from there to build the initial segments.
+    """
+
+    name: str
+    modes: tuple[str, ...]
+    guess: Guess
+
+
+@dataclasses.dataclass(frozen=True)
+class GrazingObject:
+    """Orbit segment of ``mode`` that starts on surface ``start`` and reaches
+    surface ``end`` tangentially.
+
+    ``guess(values)`` returns the tangency point.  The branch ends where the
+    start point meets surface ``limit`` (guard of ``limit`` at the start point
+    crosses zero); that point is labelled ``limit_label``.
+    """
+
+    name: str
+    mode: str
+    start: str
+    end: str
+    limit: str
+    limit_label: str
+    guess: Guess
+
+
+ObjectDecl = FixedPointObject | CycleObject | GrazingObject
+
+
+class HybridModel:
+    """A hybrid dynamical system declared with CasADi symbols.
+
+    Parameters
+    ----------
+    name : str
+        Model name (appears in files; branch files of another model are refused).
+    states : sequence of str
+        State names.
+    parameters : sequence of Parameter
+        Parameters with defaults and ranges.
+    variant : str
+        A label of the model's variant (e.g. a sign convention), part of its identity.
+
+    Examples
+    --------
+    >>> m = HybridModel("osc", ["x", "v"], [Parameter("k", 1.0, "N/m", 0, 10, True)])
+    >>> x, v = m.x[0], m.x[1]
+    >>> m.add_mode("free", [v, -m.p["k"] * x])
+    """
+
+    def __init__(self, name: str, states: Sequence[str], parameters: Sequence[Parameter],
+                 variant: str = "") -> None:
+        if len(set(states)) != len(states):
+            raise ModelError(f"model {name}: state names must be unique, got {list(states)}")
+        names = [q.name for q in parameters]
+        if len(set(names)) != len(names):
+            raise ModelError(f"model {name}: parameter names must be unique, got {names}")
+        self.name = name
+        self.variant = variant
+        self.state_names = tuple(states)
+        self.parameters: dict[str, Parameter] = {q.name: q for q in parameters}
+        self.x = ca.SX.sym("x", len(states))
+        self._psym = ca.SX.sym("p", len(parameters))
+        self.p: dict[str, ca.SX] = {n: self._psym[i] for i, n in enumerate(names)}
+        self.modes: dict[str, Mode] = {}
+        self.surfaces: dict[str, Surface] = {}
+        self.transitions: dict[str, Transition] = {}  # keyed by source mode
+        self.observables: dict[str, tuple[ca.SX, str]] = {}
+        self.objects: dict[str, ObjectDecl] = {}
+        self.constraints: list[Constraint] = []
+        self.values: dict[str, float] = {n: q.default for n, q in self.parameters.items()}
+
+    # ------------------------------------------------------------------ declaration
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(self.parameters)
+
+    @property
+    def psym(self) -> ca.SX:
+        """All parameters as one ``SX`` column, in declaration order."""
+        return self._psym
+
+    def _vec(self, expr, what: str) -> ca.SX:
+        e = ca.vertcat(*expr) if isinstance(expr, (list, tuple)) else ca.SX(expr)
+        if e.shape != (len(self.state_names), 1):
+            raise ModelError(f"model {self.name}: {what} must have {len(self.state_names)} "
+                             f"components, got shape {e.shape}")
+        return e
+
+    def add_mode(self, name: str, field) -> None:
+        """Declare a mode with vector field ``field`` (one expression per state)."""
+        self.modes[name] = Mode(name, self._vec(field, f"vector field of mode {name}"))
+
+    def add_surface(self, name: str, guard, direction: int, tangency_label: str | None = None,
+                    description: str = "") -> None:
+        """Declare a switching surface ``guard = 0`` crossed in ``direction`` (-1 or +1)."""
+        if direction not in (-1, 1):
+            raise ModelError(f"surface {name}: direction must be -1 or +1, got {direction}")
+        g = ca.SX(guard)
+        if g.shape != (1, 1):
+            raise ModelError(f"surface {name}: guard must be scalar")
+        self.surfaces[name] = Surface(name, g, direction,
+                                      tangency_label or f"grazing:{name}", description)
+
+    def add_transition(self, source: str, surface: str, target: str, reset=None) -> None:
+        """Leave mode ``source`` on ``surface`` into mode ``target`` through ``reset``."""
+        for mname in (source, target):
+            if mname not in self.modes:
+                raise ModelError(f"transition: unknown mode {mname!r}")
+        if surface not in self.surfaces:
+            raise ModelError(f"transition: unknown surface {surface!r}")
+        r = self.x if reset is None else self._vec(reset, f"reset {source}->{target}")
+        self.transitions[source] = Transition(source, surface, target, r)
+
+    def add_observable(self, name: str, expr, unit: str = "") -> None:
+        """A scalar quantity summarised along orbits (its max and min are recorded)."""
+        self.observables[name] = (ca.SX(expr), unit)
+
+    def add_constraint(self, check: Callable[[Mapping[str, float]], str | None]) -> None:
+        """A condition on the parameter values; ``check`` returns an error message or None."""
+        self.constraints.append(Constraint(check))
+
+    def add_object(self, obj: ObjectDecl) -> None:
+        self.objects[obj.name] = obj
+
+    # ------------------------------------------------------------------ values
+    def validate(self, values: Mapping[str, float]) -> dict[str, float]:
+        """Check a full or partial parameter assignment; return the full, checked one.
+
+        Raises
+        ------
+        ParameterError
+            Unknown name, non-finite value, value out of range, or a violated constraint.
+        """
+        out = dict(self.values)
+        for k, v in values.items():
+            if k not in self.parameters:
+                raise ParameterError(
+                    f"unknown parameter {k!r} for model {self.name}; "
+                    f"known: {', '.join(self.parameters)}")
+            out[k] = self.parameters[k].check(v)
+        for c in self.constraints:
+            msg = c.check(out)
+            if msg:
+                raise ParameterError(msg)
+        return out
+
+    def with_values(self, **values: float) -> "HybridModel":
+        """A copy of the model with other base parameter values (validated)."""
+        new = object.__new__(HybridModel)
+        new.__dict__.update(self.__dict__)
+        new.values = self.validate(values)
+        return new
+
+    def pvec(self, values: Mapping[str, float]) -> np.ndarray:
+        return np.array([values[n] for n in self.parameters], dtype=float)
+
+    def pdict(self, vec: Sequence[float]) -> dict[str, float]:
+        return {n: float(v) for n, v in zip(self.parameters, vec)}
+
+    def index(self, name: str) -> int:
+        try:
+            return list(self.parameters).index(name)
+        except ValueError:
+            raise ParameterError(
+                f"unknown parameter {name!r} for model {self.name}; "
+                f"known: {', '.join(self.parameters)}") from None
+
+    # ------------------------------------------------------------------ identity
+    def fingerprint(self) -> str:
+        """A hash of the symbolic content: changes whenever the model's equations do."""
+        h = hashlib.sha256()
+        h.update(f"{self.name}|{self.variant}|{self.state_names}|{list(self.parameters)}".encode())
+        for m in self.modes.values():
+            h.update(f"mode {m.name} {m.field}".encode())
+        for s in self.surfaces.values():
+            h.update(f"surface {s.name} {s.guard} {s.direction}".encode())
+        for t in self.transitions.values():
+            h.update(f"tr {t.source} {t.surface} {t.target} {t.reset}".encode())
+        for k, (e, _) in self.observables.items():
+            h.update(f"obs {k} {e}".encode())
+        return h.hexdigest()[:16]
+
+    def vector_field(self, mode: str) -> ca.Function:
+        """``f(x, p)`` of a mode as a CasADi function."""
+        return ca.Function(f"f_{mode}", [self.x, self._psym], [self.modes[mode].field])
+
+    def __repr__(self) -> str:
+        v = f", variant={self.variant!r}" if self.variant else ""
+        return f"HybridModel({self.name!r}{v}, modes={list(self.modes)}, objects={list(self.objects)})"

@@ -1,0 +1,137 @@
+"""The contract every problem (one kind of solution object) fulfils.
+
+A problem is a residual ``F(u, p) = 0`` in the unknowns ``u`` (states,
+segment times) for parameters ``p``, with
+
+* monitors ``M(u, p)``: test functions whose sign changes mark special points
+  (tangential arrival on a surface, a smooth fold, ...);
+* point data: orbit samples, stability and summaries of an accepted point.
+
+Subclasses set ``unknown_names``, ``monitors`` and build the ``SX``
+expressions in ``_build``; this class turns them into one CasADi function
+that returns the residual, the monitors and all their first derivatives in a
+single call (the hot path of Newton's method), and a second one for point
+data that is evaluated once per accepted point, in batch.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Mapping
+
+import casadi as ca
+import numpy as np
+
+from ..flow import IntegrationOptions
+from ..model import HybridModel
+
+
+@dataclasses.dataclass(frozen=True)
+class Monitor:
+    """A test function evaluated along every branch.
+
+    ``label`` names the special point at its zero; ``terminal`` ends the branch
+    there (the object ceases to exist beyond it); ``kind`` is a free-form
+    description ("non-smooth", "smooth", "existence").
+    """
+
+    name: str
+    label: str
+    terminal: bool
+    kind: str
+    message: str
+
+
+@dataclasses.dataclass
+class Expressions:
+    """What a subclass builds: residual, monitors and point data as ``SX``."""
+
+    F: ca.SX
+    M: ca.SX
+    orbit: list[ca.SX]              # per segment: (n_states x samples) matrix
+    orbit_time: list[ca.SX]         # per segment: (1 x samples) times from the segment start
+    orbit_modes: list[str]          # per segment: its mode
+    stability: ca.SX                # matrix whose eigenvalues decide stability (or empty)
+    interior: ca.SX = None          # values that must stay positive inside segments (or None)
+
+
+def observables_function(model: HybridModel, mode: str) -> ca.Function:
+    """``(x, p) -> (g, dg/dt)``: the observables and their rates along the flow of ``mode``."""
+    exprs = [e for e, _ in model.observables.values()]
+    g = ca.vertcat(*exprs) if exprs else ca.SX(0, 1)
+    gd = ca.jtimes(g, model.x, model.modes[mode].field) if exprs else ca.SX(0, 1)
+    return ca.Function(f"obs_{mode}", [model.x, model.psym], [g, gd])
+
+
+class Problem:
+    """Base class: see the module docstring for the contract."""
+
+    kind: str = "problem"
+
+    def __init__(self, model: HybridModel, obj_name: str, opts: IntegrationOptions) -> None:
+        self.model = model
+        self.obj_name = obj_name
+        self.opts = opts
+        self.unknown_names: list[str] = []
+        self.monitors: list[Monitor] = []
+        self.segment_modes: list[str] = []
+        u, ex = self._build()
+        p = model.psym
+        self.n = u.shape[0]
+        F, M = ex.F, ex.M
+        self.n_monitors = M.shape[0]
+        ins = [u, p]
+        tag = "".join(c if c.isalnum() else "_" for c in obj_name).strip("_").replace("__", "_")
+        self.core = ca.Function(
+            f"core_{tag}", ins,
+            [F, ca.jacobian(F, u), ca.jacobian(F, p), M, ca.jacobian(M, u), ca.jacobian(M, p)],
+            ["u", "p"], ["F", "Fu", "Fp", "M", "Mu", "Mp"])
+        orbit = ca.horzcat(*ex.orbit) if ex.orbit else ca.SX(len(model.state_names), 0)
+        times = ca.horzcat(*ex.orbit_time) if ex.orbit_time else ca.SX(1, 0)
+        self.segment_samples = [o.shape[1] for o in ex.orbit]
+        self.observable_names = list(model.observables)
+        G, Gd = [], []
+        for X, mode in zip(ex.orbit, ex.orbit_modes):
+            obs = observables_function(model, mode)
+            for j in range(X.shape[1]):
+                g, gd = obs(X[:, j], p)
+                G.append(g)
+                Gd.append(gd)
+        nobs = len(self.observable_names)
+        Gm = ca.horzcat(*G) if G and nobs else ca.SX(nobs, orbit.shape[1])
+        Gdm = ca.horzcat(*Gd) if Gd and nobs else ca.SX(nobs, orbit.shape[1])
+        interior = ex.interior if ex.interior is not None else ca.SX(1, 1) + 1
+        self.pointdata = ca.Function(f"point_{tag}", ins,
+                                     [orbit, times, Gm, Gdm, ex.stability, interior],
+                                     ["u", "p"], ["X", "t", "G", "Gd", "S", "H"])
+        self._batched: dict[int, ca.Function] = {}
+
+    # -- to be provided by subclasses ---------------------------------------------
+    def _build(self) -> tuple[ca.SX, Expressions]:
+        raise NotImplementedError
+
+    def guess(self, values: Mapping[str, float]) -> np.ndarray:
+        """An initial approximation of ``u`` at the parameter values (not yet Newton-refined)."""
+        raise NotImplementedError
+
+    def stability(self, S: np.ndarray) -> tuple[bool, np.ndarray]:
+        """Stability flag and eigenvalues/multipliers from the point data matrix ``S``."""
+        raise NotImplementedError
+
+    def scalars(self, u: np.ndarray) -> dict[str, float]:
+        """Summaries read directly off ``u`` (period, segment times)."""
+        return {}
+
+    # -- shared machinery ----------------------------------------------------------
+    def evaluate(self, u: np.ndarray, p: np.ndarray):
+        """Residual, monitors and Jacobians at ``(u, p)`` as numpy arrays (one CasADi call)."""
+        out = self.core(u, p)
+        return tuple(np.array(o) for o in out)
+
+    def batch_pointdata(self, U: np.ndarray, P: np.ndarray) -> list[np.ndarray]:
+        """Orbit samples, observables, their time derivatives, stability matrices and
+        interior values for many points in one call; each output has the points
+        stacked along columns."""
+        k = U.shape[0]
+        if k not in self._batched:
+            self._batched[k] = self.pointdata.map(k)
+        return [np.array(o) for o in self._batched[k](U.T, P.T)]

@@ -1,0 +1,78 @@
+"""Grazing orbit: a segment of one mode that leaves surface ``start`` and
+reaches surface ``end`` tangentially.
+
+Unknowns: the initial state ``x0`` and the duration ``T``.  Equations
+(planar systems, two states): ``h_start(x0) = 0``, ``h_end(x(T)) = 0`` and
+``dh_end/dt(x(T)) = 0``.  With Coulomb friction this is the basin boundary
+between an equilibrium and a stick-slip cycle (the limit of an unstable
+periodic orbit of a regularised friction law).
+
+Monitors (terminal): ``h_limit(x0)``, whose zero is where the start point
+meets the surface ``limit`` (there the grazing orbit coincides with a
+genuine orbit of the hybrid system: the model's fold), and ``T``.
+The orbit is unstable: its saltation matrix is singular at the tangency.
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ModelError
+from ..flow import dense_flow, flow
+from ..model import GrazingObject
+from .. import simulate
+from .base import Expressions, Monitor, Problem
+
+
+class Grazing(Problem):
+    kind = "grazing"
+
+    def _build(self):
+        m = self.model
+        obj = m.objects[self.obj_name]
+        assert isinstance(obj, GrazingObject)
+        self.decl = obj
+        if len(m.state_names) != 2:
+            raise ModelError(f"grazing orbit {obj.name}: defined for planar models only "
+                             f"(2 states), model {m.name} has {len(m.state_names)}")
+        self.segment_modes = [obj.mode]
+        p = m.psym
+        u = ca.SX.sym("u", 3)
+        x0, T = u[0:2], u[2]
+        f = m.vector_field(obj.mode)
+        field = lambda x, q: f(x, q)
+        xe = flow(field, x0, T, p, self.opts)
+        hs = ca.Function("hs", [m.x, p], [m.surfaces[obj.start].guard])
+        ge = m.surfaces[obj.end].guard
+        he = ca.Function("he", [m.x, p], [ge])
+        dhe = ca.Function("dhe", [m.x, p], [ca.jtimes(ge, m.x, m.modes[obj.mode].field)])
+        hl = ca.Function("hl", [m.x, p], [m.surfaces[obj.limit].guard])
+        F = ca.vertcat(hs(x0, p), he(xe, p), dhe(xe, p))
+        M = ca.vertcat(hl(x0, p), T)
+        self.unknown_names = [f"{s}0[{obj.mode}]" for s in m.state_names] + [f"T[{obj.mode}]"]
+        self.monitors = [
+            Monitor(f"limit[{obj.limit}]", obj.limit_label, True, "non-smooth",
+                    f"start point of the grazing orbit reached surface {obj.limit}"),
+            Monitor(f"T[{obj.mode}]", f"vanishing:{obj.mode}", True, "existence",
+                    f"duration of {obj.mode} reached zero"),
+        ]
+        pts = dense_flow(field, x0, T, p, self.opts)
+        nd = len(pts) - 1
+        ex = Expressions(F=F, M=M, orbit=[ca.horzcat(*pts)],
+                         orbit_time=[ca.horzcat(*[T * j / nd for j in range(nd + 1)])],
+                         orbit_modes=[obj.mode], stability=ca.SX(1, 1),
+                         interior=ca.vertcat(*[-m.surfaces[obj.end].direction * he(q, p)
+                                               for q in pts[1:-1]]))
+        return u, ex
+
+    def guess(self, values: Mapping[str, float]) -> np.ndarray:
+        xg = np.asarray(self.decl.guess(values), dtype=float)
+        return simulate.grazing_guess(self.model, self.decl, xg, values)
+
+    def stability(self, S: np.ndarray) -> tuple[bool, np.ndarray]:
+        return False, np.array([np.inf])
+
+    def scalars(self, u: np.ndarray) -> dict[str, float]:
+        return {f"time:{self.decl.mode}": float(u[2]), "period": float(u[2])}

@@ -1,0 +1,143 @@
+"""Event-driven simulation of a hybrid model with scipy's ``solve_ivp``.
+
+Used to build initial guesses for the shooting problems (Newton then refines
+them) and for brute-force checks such as basins of attraction.  Vector
+fields, guards and resets come from the model declaration, as CasADi
+functions.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Mapping, Sequence
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .errors import NoSolution
+from .model import GrazingObject, HybridModel
+
+
+@dataclasses.dataclass
+class Segment:
+    """One smooth piece of a simulated orbit."""
+
+    mode: str
+    t: np.ndarray          # times from the start of the simulation, s
+    x: np.ndarray          # states, shape (n_states, len(t))
+    ended_on: str | None   # surface that ended it, None if the time ran out
+
+
+def _fns(model: HybridModel, mode: str):
+    cache = model.__dict__.setdefault("_sim_cache", {})
+    if mode not in cache:
+        f = model.vector_field(mode)
+        fx = ca.Function("fx", [model.x, model.psym], [ca.jacobian(model.modes[mode].field, model.x)])
+        tr = model.transitions.get(mode)
+        guard = reset = None
+        if tr is not None:
+            guard = ca.Function("g", [model.x, model.psym], [model.surfaces[tr.surface].guard])
+            reset = ca.Function("R", [model.x, model.psym], [tr.reset])
+        cache[mode] = (f, fx, tr, guard, reset)
+    return cache[mode]
+
+
+def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, float],
+            t_max: float, backward: bool = False, surface: str | None = None,
+            rtol: float = 1e-11, atol: float = 1e-11, t0: float = 0.0,
+            direction: int | None = None) -> Segment:
+    """Integrate ``mode`` from ``x0`` until its exit surface (or ``surface``) is crossed.
+
+    The crossing direction is the surface's declared one, in forward time
+    (``direction`` overrides it: the sign of the guard's change in the
+    integration time).  Returns the segment; ``ended_on`` is None
+    when ``t_max`` (s) passed without a crossing.
+    """
+    f, fx, tr, guard, _ = _fns(model, mode)
+    pv = model.pvec(values)
+    if surface is None:
+        surface = tr.surface if tr is not None else None
+    sgn = -1.0 if backward else 1.0
+    events = []
+    if surface is not None:
+        s = model.surfaces[surface]
+        g = ca.Function("g", [model.x, model.psym], [s.guard])
+        ev = lambda t, y: float(g(y, pv))
+        ev.terminal = True
+        ev.direction = s.direction * sgn if direction is None else direction
+        events.append(ev)
+    sol = solve_ivp(lambda t, y: sgn * np.array(f(y, pv)).ravel(), (0.0, t_max), np.asarray(x0, float),
+                    method="DOP853", rtol=rtol, atol=atol, events=events or None,
+                    dense_output=False)
+    hit = bool(events) and len(sol.t_events[0]) > 0
+    t = sol.t.copy()
+    x = sol.y.copy()
+    if hit:
+        t[-1] = sol.t_events[0][0]
+        x[:, -1] = sol.y_events[0][0]
+    return Segment(mode, t0 + sgn * t, x, surface if hit else None)
+
+
+#: Longest segment a guess may simulate, s; a surface not reached by then is never reached.
+T_MAX = 1e4
+
+
+def cycle_guess(model: HybridModel, modes: Sequence[str], x: np.ndarray,
+                values: Mapping[str, float], periods: int = 50, tol: float = 1e-9) -> np.ndarray:
+    """Unknowns ``[x0_1, T_1, ..., x0_m, T_m]`` of a cycle, by simulating from ``x``.
+
+    Repeats the mode sequence until the start state repeats to ``tol``.
+
+    Raises
+    ------
+    NoSolution
+        If a segment never reaches its exit surface.
+    """
+    t_max = T_MAX
+    for _ in range(periods):
+        u = []
+        start = x.copy()
+        for mode in modes:
+            seg = segment(model, mode, x, values, t_max)
+            if seg.ended_on is None:
+                raise NoSolution(f"no {'-'.join(modes)} cycle: mode {mode} started at "
+                                 f"{np.array2string(x, precision=6)} never reaches its exit surface")
+            u += list(x) + [seg.t[-1] - seg.t[0]]
+            _, _, _, _, reset = _fns(model, mode)
+            x = np.array(reset(seg.x[:, -1], model.pvec(values))).ravel()
+        if np.max(np.abs(x - start)) <= tol * (1 + np.max(np.abs(x))):
+            break
+    return np.array(u)
+
+
+def grazing_guess(model: HybridModel, decl: GrazingObject, xg: np.ndarray,
+                  values: Mapping[str, float]) -> np.ndarray:
+    """Unknowns ``[x0, T]`` of a grazing orbit: integrate back from the tangency point ``xg``."""
+    # backward in time the orbit returns to where it left `start`: the guard changes
+    # as in the surface's declared (entering) direction
+    seg = segment(model, decl.mode, xg, values, T_MAX, backward=True,
+                  surface=decl.start, direction=model.surfaces[decl.start].direction)
+    if seg.ended_on is None:
+        raise NoSolution(f"no grazing orbit {decl.name}: the orbit through the tangency point "
+                         f"never left surface {decl.start}")
+    return np.concatenate([seg.x[:, -1], [-seg.t[-1]]])
+
+
+def hybrid(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, float],
+           t_end: float, max_switches: int = 10000, **kw) -> list[Segment]:
+    """Simulate the hybrid system from ``(mode, x0)`` for ``t_end`` seconds, switching modes
+    through the declared transitions."""
+    out: list[Segment] = []
+    t = 0.0
+    x = np.asarray(x0, float)
+    pv = model.pvec(values)
+    for _ in range(max_switches):
+        seg = segment(model, mode, x, values, t_end - t, t0=t, **kw)
+        out.append(seg)
+        t = seg.t[-1]
+        if seg.ended_on is None or t >= t_end:
+            break
+        _, _, tr, _, reset = _fns(model, mode)
+        x = np.array(reset(seg.x[:, -1], pv)).ravel()
+        mode = tr.target
+    return out

@@ -1,0 +1,77 @@
+"""A problem with some parameters freed: the zero problem the continuation solves.
+
+``y = [u, p_free]``; the equations are the problem's residual plus, for
+continuation of special points in more parameters, some of its monitors
+turned into equations (a fold continued in two parameters is the cycle's
+shooting system plus its tangency monitor).  One CasADi call gives the
+residual, the Jacobian and the remaining monitors with their Jacobians.
+"""
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .model import HybridModel
+from .problems.base import Monitor, Problem
+
+
+class System:
+    """``G(y) = 0`` with ``y = [u, p[free]]`` and the other parameters fixed.
+
+    Parameters
+    ----------
+    problem : Problem
+        The solution object's residual.
+    values : mapping
+        All parameter values; those in ``free`` are the starting values.
+    free : sequence of str
+        Names of the free parameters, primary (continuation) parameter first.
+    pinned : sequence of int
+        Indices of problem monitors added as equations ``M_k = 0``.
+    """
+
+    def __init__(self, problem: Problem, values: Mapping[str, float], free: Sequence[str],
+                 pinned: Sequence[int] = ()) -> None:
+        self.problem = problem
+        self.model: HybridModel = problem.model
+        self.free = list(free)
+        self.free_idx = [self.model.index(n) for n in free]
+        self.pinned = list(pinned)
+        self.active = [k for k in range(problem.n_monitors) if k not in self.pinned]
+        self.p = self.model.pvec(values)
+        self.n_u = problem.n
+        self.dim = self.n_u + len(free)
+        self.n_eq = self.n_u + len(self.pinned)
+        if self.n_eq + 1 != self.dim and self.n_eq != self.dim:
+            raise ValueError(f"system has {self.n_eq} equations for {self.dim} unknowns")
+        self.scale = np.ones(self.dim)
+        for j, i in enumerate(self.free_idx):
+            self.scale[self.n_u + j] = max(1.0, abs(self.p[i]))
+        self.evaluations = 0
+
+    @property
+    def monitors(self) -> list[Monitor]:
+        return [self.problem.monitors[k] for k in self.active]
+
+    def pack(self, u: np.ndarray, p: np.ndarray | None = None) -> np.ndarray:
+        p = self.p if p is None else p
+        return np.concatenate([u, p[self.free_idx]])
+
+    def params(self, y: np.ndarray) -> np.ndarray:
+        p = self.p.copy()
+        p[self.free_idx] = y[self.n_u:]
+        return p
+
+    def evaluate(self, y: np.ndarray):
+        """``(G, G_y, M, M_y)`` at ``y`` for the active monitors."""
+        self.evaluations += 1
+        F, Fu, Fp, M, Mu, Mp = self.problem.evaluate(y[: self.n_u], self.params(y))
+        F = F.ravel()
+        M = M.ravel()
+        J = np.hstack([Fu, Fp[:, self.free_idx]])
+        Mj = np.hstack([Mu, Mp[:, self.free_idx]])
+        if self.pinned:
+            F = np.concatenate([F, M[self.pinned]])
+            J = np.vstack([J, Mj[self.pinned]])
+        return F, J, M[self.active], Mj[self.active]

@@ -1,0 +1,1 @@
+"""Model definitions built with contin's public API (installed as ``contin.models``)."""
