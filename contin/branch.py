@@ -45,6 +45,14 @@ class SpecialPoint:
         The point's summaries (period, segment times, observable extrema).
     message : str
         What happened there.
+    object : str
+        The branch's object (``"stick-slip"``, ...).
+    free : list of str
+        The branch's free parameters, primary first.
+    monitor : str
+        The test function that vanishes there (empty for bounds).
+    u : ndarray
+        The problem's unknowns at the point (segment start states and times).
     """
 
     label: str
@@ -53,6 +61,20 @@ class SpecialPoint:
     parameters: dict[str, float]
     summary: dict[str, float]
     message: str
+    object: str = ""
+    free: list[str] = dataclasses.field(default_factory=list)
+    monitor: str = ""
+    u: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def value(self) -> float:
+        """Value of the branch's primary free parameter at the point."""
+        return self.parameters[self.free[0]] if self.free else math.nan
+
+    @property
+    def period(self) -> float:
+        """Period (s) of the orbit at the point (NaN for equilibria)."""
+        return self.summary.get("period", math.nan)
 
     @property
     def slip_time(self) -> float:
@@ -146,6 +168,10 @@ class Branch:
         """Special points, all or those with ``label``."""
         return [s for s in self.special if label is None or s.label == label]
 
+    def _special(self, i: int, label: str, kind: str, message: str, monitor: str) -> SpecialPoint:
+        return SpecialPoint(label, kind, i, self.parameters_at(i), self.point_summary(i), message,
+                            self.object, list(self.free), monitor, self.U[i].copy())
+
     def parameters_at(self, i: int) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.parameter_names, self.P[i])}
 
@@ -193,7 +219,7 @@ class Branch:
             },
             "summaries": {k: [_enc(v) for v in a] for k, a in self.summaries.items()},
             "special_points": [{"label": s.label, "kind": s.kind, "index": s.index,
-                                "message": s.message} for s in self.special],
+                                "message": s.message, "monitor": s.monitor} for s in self.special],
         }
 
     @classmethod
@@ -218,8 +244,8 @@ class Branch:
                     labels=pts["label"], special=[], stop_reason=d["stop_reason"])
             for s in d["special_points"]:
                 i = int(s["index"])
-                b.special.append(SpecialPoint(s["label"], s["kind"], i, b.parameters_at(i),
-                                              b.point_summary(i), s["message"]))
+                b.special.append(b._special(i, s["label"], s["kind"], s["message"],
+                                            s.get("monitor", "")))
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise FileFormatError(f"branch file is incomplete or corrupt ({type(e).__name__}: {e})") from None
         if any(len(a) != n for a in summaries.values()) or len(b.stable) != n or len(b.labels) != n:
@@ -251,7 +277,7 @@ class Branch:
             r.update({"model": self.model, "variant": self.variant, "object": self.object,
                       "kind": self.kind, "free": " ".join(self.free),
                       "stop_reason": self.stop_reason if i == 0 else "",
-                      "special": f"{sp.kind}|{sp.message}" if sp else ""})
+                      "special": f"{sp.kind}|{sp.monitor}|{sp.message}" if sp else ""})
             rows.append(r)
         return header, rows
 
@@ -280,9 +306,8 @@ class Branch:
                 labels=[r["label"] for r in body], special=[], stop_reason=r0["stop_reason"])
         for i, r in enumerate(body):
             if r["special"]:
-                kind, msg = r["special"].split("|", 1)
-                b.special.append(SpecialPoint(r["label"], kind, i, b.parameters_at(i),
-                                              b.point_summary(i), msg))
+                kind, monitor, msg = r["special"].split("|", 2)
+                b.special.append(b._special(i, r["label"], kind, msg, monitor))
         return b
 
     @classmethod

@@ -126,15 +126,14 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
         M[i, : len(m)] = m
     b = Branch(model=model.name, variant=model.variant, object=prob.obj_name, kind=prob.kind,
                free=system.free, parameter_names=list(model.parameters),
-               unknown_names=prob.unknown_names + system.free[1:] * 0, P=P[:keep], U=U[:keep],
+               unknown_names=prob.unknown_names, P=P[:keep], U=U[:keep],
                summaries={k: np.array(v[:keep]) for k, v in summaries.items()},
                stable=stable[:keep], multipliers=M[:keep],
                newton_iterations=tr.newton_iterations[:keep], labels=labels[:keep], special=[],
                stop_reason=stop_reason, problem=prob)
     for ev in tr.events:
         if ev.index < keep:
-            b.special.append(SpecialPoint(ev.label, ev.kind, ev.index, b.parameters_at(ev.index),
-                                          b.point_summary(ev.index), ev.message))
+            b.special.append(b._special(ev.index, ev.label, ev.kind, ev.message, ev.monitor))
     return b
 
 
