@@ -23,7 +23,7 @@ import numpy as np
 from .errors import FileFormatError
 
 FORMAT = "contin-branch"
-META = ["model", "variant", "object", "kind", "free", "stop_reason", "special"]
+META = ["model", "variant", "object", "kind", "free", "stop_reason", "meta", "special"]
 VERSION = 1
 
 
@@ -53,6 +53,9 @@ class SpecialPoint:
         The test function that vanishes there (empty for bounds).
     u : ndarray
         The problem's unknowns at the point (segment start states and times).
+    side : int
+        For a point that ends its branch: on which side of it, in the primary
+        parameter, the object exists (-1 below, +1 above, 0 unknown).
     """
 
     label: str
@@ -65,6 +68,7 @@ class SpecialPoint:
     free: list[str] = dataclasses.field(default_factory=list)
     monitor: str = ""
     u: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    side: int = 0
 
     @property
     def value(self) -> float:
@@ -121,7 +125,8 @@ class Branch:
                  parameter_names: list[str], unknown_names: list[str], P: np.ndarray,
                  U: np.ndarray, summaries: dict[str, np.ndarray], stable: np.ndarray,
                  multipliers: np.ndarray, newton_iterations: np.ndarray, labels: list[str],
-                 special: list[SpecialPoint], stop_reason: str, problem=None) -> None:
+                 special: list[SpecialPoint], stop_reason: str, problem=None,
+                 meta: dict[str, Any] | None = None) -> None:
         self.model = model
         self.variant = variant
         self.object = object
@@ -139,6 +144,9 @@ class Branch:
         self.special = list(special)
         self.stop_reason = stop_reason
         self._problem = problem
+        #: free-form facts about the branch (JSON-serialisable), e.g. on which side of a
+        #: fold curve the object exists: ``meta["exists_side"]``
+        self.meta: dict[str, Any] = dict(meta or {})
 
     # ------------------------------------------------------------------ access
     def __len__(self) -> int:
@@ -169,8 +177,10 @@ class Branch:
         return [s for s in self.special if label is None or s.label == label]
 
     def _special(self, i: int, label: str, kind: str, message: str, monitor: str) -> SpecialPoint:
+        k = self.parameter_names.index(self.free[0])
+        side = int(np.sign(self.P[0, k] - self.P[i, k])) if i == len(self) - 1 and i > 0 else 0
         return SpecialPoint(label, kind, i, self.parameters_at(i), self.point_summary(i), message,
-                            self.object, list(self.free), monitor, self.U[i].copy())
+                            self.object, list(self.free), monitor, self.U[i].copy(), side)
 
     def parameters_at(self, i: int) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.parameter_names, self.P[i])}
@@ -207,7 +217,7 @@ class Branch:
             "format": FORMAT, "version": VERSION, "model": self.model, "variant": self.variant,
             "object": self.object, "kind": self.kind, "free": self.free,
             "parameter_names": self.parameter_names, "unknown_names": self.unknown_names,
-            "stop_reason": self.stop_reason,
+            "stop_reason": self.stop_reason, "meta": self.meta,
             "points": {
                 "parameters": [[_enc(v) for v in row] for row in self.P],
                 "unknowns": [[_enc(v) for v in row] for row in self.U],
@@ -241,7 +251,8 @@ class Branch:
                     free=d["free"], parameter_names=d["parameter_names"],
                     unknown_names=d["unknown_names"], P=P, U=U, summaries=summaries,
                     stable=pts["stable"], multipliers=mu, newton_iterations=pts["newton_iterations"],
-                    labels=pts["label"], special=[], stop_reason=d["stop_reason"])
+                    labels=pts["label"], special=[], stop_reason=d["stop_reason"],
+                    meta=d.get("meta", {}))
             for s in d["special_points"]:
                 i = int(s["index"])
                 b.special.append(b._special(i, s["label"], s["kind"], s["message"],
@@ -277,6 +288,7 @@ class Branch:
             r.update({"model": self.model, "variant": self.variant, "object": self.object,
                       "kind": self.kind, "free": " ".join(self.free),
                       "stop_reason": self.stop_reason if i == 0 else "",
+                      "meta": json.dumps(self.meta, sort_keys=True) if i == 0 else "",
                       "special": f"{sp.kind}|{sp.monitor}|{sp.message}" if sp else ""})
             rows.append(r)
         return header, rows
@@ -303,7 +315,8 @@ class Branch:
                 summaries={s[2:]: np.array([f(r[s]) for r in body]) for s in snames},
                 stable=[r["stable"] == "1" for r in body], multipliers=mu,
                 newton_iterations=[int(r["newton_iterations"]) for r in body],
-                labels=[r["label"] for r in body], special=[], stop_reason=r0["stop_reason"])
+                labels=[r["label"] for r in body], special=[], stop_reason=r0["stop_reason"],
+                meta=json.loads(r0["meta"] or "{}"))
         for i, r in enumerate(body):
             if r["special"]:
                 kind, monitor, msg = r["special"].split("|", 2)

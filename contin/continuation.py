@@ -11,6 +11,7 @@ kind of object) in :mod:`contin.problems`, the flow maps in :mod:`contin.flow`.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Iterable, Mapping, Sequence
 
@@ -72,6 +73,35 @@ def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
         raise NoSolution(f"no {prob.obj_name} found at "
                          + ", ".join(f"{n}={values[n]:.10g}" for n in free) + f" ({e})") from None
     return system, y0
+
+
+def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[float, float]],
+         opts: ContinuationOptions) -> tuple[System, pal.Trace]:
+    """Trace from ``y0``; where a segment outgrows its integration steps, rebuild the
+    problem with twice the steps and go on from the last resolved point."""
+    tr = pal.trace(system, y0, direction, limits, opts)
+    while tr.events and tr.events[-1].label == "resolution":
+        finer = system.problem.opts.refined()
+        if finer is None or len(tr.Y) < 2:
+            break
+        prob = problem(system.model, system.problem.obj_name, finer)
+        last = tr.Y[-2]
+        new = System(prob, system.model.pdict(system.params(last)), system.free, system.pinned)
+        try:
+            y1, _ = pal.solve_at(new, last, opts)
+        except ConvergenceError:
+            break
+        rest = pal.trace(new, y1, direction, limits, opts, along=tr.tangent)
+        n = len(tr.Y) - 2          # points kept from the coarse piece
+        events = [e for e in tr.events[:-1] if e.index < n] + \
+                 [dataclasses.replace(e, index=e.index + n) for e in rest.events]
+        tr = pal.Trace(tr.Y[:n] + rest.Y, tr.newton_iterations[:n] + rest.newton_iterations,
+                       events, rest.stop_reason, rest.tangent)
+        system = new
+    if tr.events and tr.events[-1].label == "resolution":
+        tr.stop_reason += (f" (the orbit approaches an equilibrium, or needs more than "
+                           f"IntegrationOptions.max_steps={system.problem.opts.max_steps} steps)")
+    return system, tr
 
 
 def _make_branch(system: System, tr: pal.Trace) -> Branch:
@@ -176,7 +206,7 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
         except (NoSolution, ParameterError):
             raise first from None
         direction = 1.0 if start > stop else -1.0
-    tr = pal.trace(system, y0, direction, [(lo, hi)], options)
+    system, tr = _run(system, y0, direction, [(lo, hi)], options)
     return _make_branch(system, tr)
 
 
@@ -251,15 +281,96 @@ def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | No
 
 
 def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
-               bounds: tuple[float, float] | None = None, obj: str | None = None,
-               direction: int = 0, options: ContinuationOptions | None = None,
+               bounds: tuple[float, float] | None = None, direction: int = 0,
+               options: ContinuationOptions | None = None,
                integration: IntegrationOptions | None = None) -> Branch:
     """Continue a located special point (e.g. the non-smooth fold) in a second parameter.
 
     The defining system is the object's residual plus the monitor that
-    vanishes at ``fold``; the free parameters are ``param`` (primary) and the
-    parameter the fold was located in.  ``direction`` = +1/-1 traces one way
-    from the fold; 0 (default) traces both ways within ``bounds`` and joins the
-    two halves into one branch, ordered by increasing ``param``.
+    vanishes at ``fold`` (for the non-smooth fold: the cycle's shooting
+    equations plus tangential arrival), continued by the same pseudo-arclength
+    algorithm in ``param`` (primary) and the parameter the fold was located in.
+
+    Parameters
+    ----------
+    fold : SpecialPoint
+        From a one-parameter branch (:func:`locate_fold`, :meth:`Branch.special_points`).
+    param : str
+        The second parameter, traced over ``bounds`` (default: its allowed range).
+    direction : int
+        +1 or -1 traces one way from the fold; 0 (default) both ways, joined
+        into one branch that runs from the low end to the high end.
+
+    Returns
+    -------
+    Branch
+        Free parameters ``[param, fold parameter]``; ``meta["exists_side"]`` says
+        on which side of the curve (in the fold parameter) the object exists.
     """
-    raise NotImplementedError("fold_curve is built in issue 3")
+    options = options or ContinuationOptions()
+    if not fold.free or not fold.monitor:
+        raise OptionError("fold_curve: the special point is not the zero of a test function "
+                          f"(label {fold.label!r}, kind {fold.kind!r})")
+    second = fold.free[0]
+    _check_param(model, param)
+    if param == second:
+        raise OptionError(f"fold_curve: the fold was located in {param}; choose another parameter")
+    if direction not in (-1, 0, 1):
+        raise OptionError(f"fold_curve: direction must be -1, 0 or +1, got {direction!r}")
+    prob = problem(model, fold.object, integration)
+    names = [mon.name for mon in prob.monitors]
+    if fold.monitor not in names:
+        raise OptionError(f"fold_curve: {fold.monitor!r} is not a test function of {fold.object}")
+    values = model.validate(fold.parameters)
+    q = model.parameters[param]
+    base = values[param]
+    if bounds is None:
+        lo, hi = q.closed_range()
+    else:
+        lo, hi = float(bounds[0]), float(bounds[1])
+        if not lo < hi:
+            raise OptionError(f"fold_curve: bounds of {param} must satisfy low < high, got ({lo:g}, {hi:g})")
+        q.check(lo)
+        q.check(hi)
+    system = System(prob, values, [param, second], pinned=[names.index(fold.monitor)])
+    try:
+        y0, _ = pal.solve_at(system, system.pack(np.asarray(fold.u, float)), options)
+    except ConvergenceError as e:
+        raise NoSolution(f"fold_curve: could not refine the {fold.label} at {second}="
+                         f"{fold.value:.10g} ({e})") from None
+    span = (min(lo, base), max(hi, base))
+    limits = [span, model.parameters[second].closed_range()]
+    dirs = [direction] if direction else [-1, 1]
+    parts = []
+    finest = system
+    for d in dirs:
+        if (d < 0 and base <= span[0]) or (d > 0 and base >= span[1]):
+            parts.append(pal.Trace([y0], [0], [], f"{param} starts at its bound"))
+            continue
+        final, tr = _run(system, y0, float(d), limits, options)
+        parts.append(tr)
+        finest = final if final.problem.opts.steps > finest.problem.opts.steps else finest
+    if len(parts) == 2:
+        down, up = parts
+        n_down = len(down.Y)
+        Y = down.Y[::-1] + up.Y[1:]
+        its = down.newton_iterations[::-1] + up.newton_iterations[1:]
+        events = [dataclasses.replace(e, index=n_down - 1 - e.index) for e in down.events] + \
+                 [dataclasses.replace(e, index=e.index + n_down - 1) for e in up.events]
+        reason = f"low end: {down.stop_reason}; high end: {up.stop_reason}"
+        tr = pal.Trace(Y, its, sorted(events, key=lambda e: e.index), reason)
+    else:
+        tr = parts[0]
+    # keep [lo, hi] only (the trace may have started outside it)
+    k = system.n_u
+    keep = [i for i, y in enumerate(tr.Y) if lo - 1e-12 * max(1, abs(lo)) <= y[k] <= hi + 1e-12 * max(1, abs(hi))]
+    if len(keep) < len(tr.Y):
+        remap = {old: new for new, old in enumerate(keep)}
+        tr = pal.Trace([tr.Y[i] for i in keep], [tr.newton_iterations[i] for i in keep],
+                       [dataclasses.replace(e, index=remap[e.index]) for e in tr.events if e.index in remap],
+                       tr.stop_reason)
+    b = _make_branch(finest, tr)
+    b.kind = f"{prob.kind}:{fold.label}-curve"
+    b.meta.update({"curve_of": fold.label, "monitor": fold.monitor, "located_in": second,
+                   "exists_side": fold.side})
+    return b

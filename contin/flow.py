@@ -39,15 +39,26 @@ class IntegrationOptions:
     dense_steps : int
         Samples per segment for orbit summaries (max/min) and plotted orbits
         (default 64, order-8 steps).
+    resolution : float
+        Largest accepted ``(T/steps) * |f_x|_F`` (step length times the
+        Frobenius norm of the vector field's Jacobian at the segment start,
+        dimensionless; default 1.0).  Beyond it a branch is continued with
+        twice the steps, up to ``max_steps``.
+    max_steps : int
+        Most macro steps per segment the refinement may reach (default 40).
     """
 
     steps: int = 10
     sequence: tuple[int, ...] = (2, 4, 6, 8, 10, 12)
     dense_steps: int = 64
     dense_sequence: tuple[int, ...] = (2, 4, 6, 8)
+    resolution: float = 1.0
+    max_steps: int = 40
 
     def __post_init__(self) -> None:
-        for name in ("steps", "dense_steps"):
+        if not (isinstance(self.resolution, (int, float)) and 0 < self.resolution < 100):
+            raise OptionError(f"integration option resolution must lie in (0, 100), got {self.resolution!r}")
+        for name in ("steps", "dense_steps", "max_steps"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= 10000:
                 raise OptionError(f"integration option {name} must be an integer in [1, 10000], got {v!r}")
@@ -61,7 +72,19 @@ class IntegrationOptions:
 
     def key(self) -> str:
         return f"gbs{self.steps}x{'-'.join(map(str, self.sequence))}" \
-               f"/d{self.dense_steps}x{'-'.join(map(str, self.dense_sequence))}"
+               f"/d{self.dense_steps}x{'-'.join(map(str, self.dense_sequence))}/r{self.resolution!r}"
+
+    def refined(self) -> "IntegrationOptions | None":
+        """Twice the steps (and dense samples), or None beyond ``max_steps``."""
+        if 2 * self.steps > self.max_steps:
+            return None
+        return dataclasses.replace(self, steps=2 * self.steps, dense_steps=2 * self.dense_steps)
+
+
+def resolution_monitor(jac: Field, x0: ca.SX, T: ca.SX, p: ca.SX,
+                       opts: IntegrationOptions) -> ca.SX:
+    """``resolution - (T/steps) * |f_x(x0)|_F``: positive while the segment is resolved."""
+    return opts.resolution - T / opts.steps * ca.norm_fro(jac(x0, p))
 
 
 def extrapolated_midpoint_step(f: Field, x: ca.SX, h: ca.SX, p: ca.SX,

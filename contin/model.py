@@ -61,6 +61,16 @@ class Parameter:
         hi = ")" if self.high_open else "]"
         return f"{lo}{self.low:g}, {self.high:g}{hi}"
 
+    def closed_range(self) -> tuple[float, float]:
+        """Finite closed bounds inside the allowed range (open ends nudged inward)."""
+        lo, hi = self.low, self.high
+        span = max(1.0, abs(self.default))
+        if self.low_open:
+            lo = lo + 1e-9 * max(span, abs(lo))
+        if self.high_open:
+            hi = hi - 1e-9 * max(span, abs(hi))
+        return lo, hi
+
     def contains(self, value: float) -> bool:
         if not math.isfinite(value):
             return False

@@ -49,6 +49,7 @@ class Trace:
     newton_iterations: list[int]
     events: list[Event]
     stop_reason: str
+    tangent: np.ndarray | None = None   # scaled unit tangent at the last regular point
 
 
 def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: int):
@@ -103,13 +104,15 @@ def _monitor(k: int) -> Border:
 
 
 def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
-          opts: ContinuationOptions) -> Trace:
+          opts: ContinuationOptions, along: np.ndarray | None = None) -> Trace:
     """Follow the branch through ``y0`` (a solution).
 
     Parameters
     ----------
     direction : float
         Sign of the initial change of the primary (first free) parameter.
+    along : ndarray, optional
+        A previous tangent to continue along (overrides ``direction``).
     bounds : list of (low, high)
         For each free parameter; the branch ends where one is reached.
     """
@@ -118,7 +121,9 @@ def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[f
     k0 = n_u
     G, J, M, _ = system.evaluate(y0)
     t = tangent(J, s, None)
-    if t[k0] * direction < 0 or (t[k0] == 0 and direction < 0):
+    if along is not None:
+        t = t if t @ along >= 0 else -t
+    elif t[k0] * direction < 0 or (t[k0] == 0 and direction < 0):
         t = -t
     Y = [y0]
     iters = [0]
@@ -129,7 +134,7 @@ def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[f
     monitors = system.monitors
     while True:
         if len(Y) >= opts.max_points:
-            return Trace(Y, iters, events, f"maximum number of points ({opts.max_points}) reached")
+            return Trace(Y, iters, events, tangent=t, stop_reason=f"maximum number of points ({opts.max_points}) reached")
         y_pred = y + ds * t * s
         arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
         try:
@@ -143,8 +148,8 @@ def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[f
             if ds <= opts.min_step:
                 p = system.params(y)
                 name = system.free[0]
-                return Trace(Y, iters, events,
-                             f"corrector failed at {name}={p[system.free_idx[0]]:.10g}")
+                return Trace(Y, iters, events, tangent=t,
+                             stop_reason=f"corrector failed at {name}={p[system.free_idx[0]]:.10g}")
             ds = max(opts.min_step, ds / 2)
             continue
         # special points between y and z, in order along the step
@@ -184,19 +189,22 @@ def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[f
                 events.append(Event(idx, mon.label, mon.name, mon.kind, mon.terminal, msg))
                 if mon.terminal:
                     p = system.params(zl)
-                    return Trace(Y, iters, events, f"{msg} at " + ", ".join(
+                    return Trace(Y, iters, events, tangent=t, stop_reason=f"{msg} at " + ", ".join(
                         f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx)))
             else:
                 name = system.free[-1 - k]
                 events.append(Event(idx, "end", f"bound[{name}]", "bound", True,
                                     f"{name} reached its bound"))
-                return Trace(Y, iters, events, f"{name} reached its bound {zl[n_u - 1 - k]:.10g}"
+                return Trace(Y, iters, events, tangent=t, stop_reason=f"{name} reached its bound {zl[n_u - 1 - k]:.10g}"
                              + ("" if itl >= 0 else " (location did not converge)"))
+        bad = system.admissible(z)
+        if bad:
+            return Trace(Y, iters, events, tangent=t, stop_reason=f"left the admissible parameters: {bad}")
         Y.append(z)
         iters.append(it)
         mons.append(Mz)
-        if it <= 2:
-            ds = min(opts.max_step, ds * 1.6)
+        if it <= 3:
+            ds = min(opts.max_step, ds * 1.5)
         elif it >= 5:
             ds = max(opts.min_step, ds * 0.6)
         y, t = z, t_new

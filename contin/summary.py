@@ -24,13 +24,15 @@ def hermite_extrema(t: np.ndarray, g: np.ndarray, gd: np.ndarray) -> tuple[float
     b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
     c = m0
     cand = []
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         disc = b * b - 4 * a * c
         sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
         for s in ((-b + sq) / (2 * a), (-b - sq) / (2 * a), np.where(a == 0, -c / b, np.nan)):
             cand.append(s)
     for s in cand:
-        sel = np.isfinite(s) & (s > 0) & (s < 1)
+        with np.errstate(invalid="ignore"):
+            sel = np.isfinite(s) & (s > 0) & (s < 1)
+            sel = sel & np.isfinite(a) & np.isfinite(b)
         if not np.any(sel):
             continue
         ss = s[sel]

@@ -49,6 +49,8 @@ class System:
         for j, i in enumerate(self.free_idx):
             self.scale[self.n_u + j] = max(1.0, abs(self.p[i]))
         self.evaluations = 0
+        self._kernel = problem.kernel(tuple(self.free_idx), tuple(self.pinned))
+        self._n_active = len(self.active)
 
     @property
     def monitors(self) -> list[Monitor]:
@@ -63,15 +65,20 @@ class System:
         p[self.free_idx] = y[self.n_u:]
         return p
 
+    def admissible(self, y: np.ndarray) -> str | None:
+        """None if the parameters at ``y`` are allowed, else the reason they are not."""
+        try:
+            self.model.validate({n: float(v) for n, v in zip(self.free, y[self.n_u:])})
+        except ValueError as e:
+            return str(e)
+        return None
+
     def evaluate(self, y: np.ndarray):
-        """``(G, G_y, M, M_y)`` at ``y`` for the active monitors."""
+        """``(G, G_y, M, M_y)`` at ``y`` for the active monitors (one CasADi call)."""
         self.evaluations += 1
-        F, Fu, Fp, M, Mu, Mp = self.problem.evaluate(y[: self.n_u], self.params(y))
-        F = F.ravel()
-        M = M.ravel()
-        J = np.hstack([Fu, Fp[:, self.free_idx]])
-        Mj = np.hstack([Mu, Mp[:, self.free_idx]])
-        if self.pinned:
-            F = np.concatenate([F, M[self.pinned]])
-            J = np.vstack([J, Mj[self.pinned]])
-        return F, J, M[self.active], Mj[self.active]
+        out = np.asarray(self._kernel(y[: self.n_u], self.params(y))).ravel()
+        n, d, m = self.n_eq, self.dim, self._n_active
+        G = out[:n]
+        J = out[n: n + n * d].reshape((n, d), order="F")
+        o = n + n * d
+        return G, J, out[o: o + m], out[o + m:].reshape((m, d), order="F")

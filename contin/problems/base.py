@@ -81,10 +81,10 @@ class Problem:
         self.n_monitors = M.shape[0]
         ins = [u, p]
         tag = "".join(c if c.isalnum() else "_" for c in obj_name).strip("_").replace("__", "_")
-        self.core = ca.Function(
-            f"core_{tag}", ins,
-            [F, ca.jacobian(F, u), ca.jacobian(F, p), M, ca.jacobian(M, u), ca.jacobian(M, p)],
-            ["u", "p"], ["F", "Fu", "Fp", "M", "Mu", "Mp"])
+        # the symbols the expressions were built with (a cached problem may serve another
+        # instance of an identical model, whose symbols differ)
+        self._u, self._p, self._F, self._M = u, p, F, M
+        self._kernels: dict[tuple, ca.Function] = {}
         orbit = ca.horzcat(*ex.orbit) if ex.orbit else ca.SX(len(model.state_names), 0)
         times = ca.horzcat(*ex.orbit_time) if ex.orbit_time else ca.SX(1, 0)
         self.segment_samples = [o.shape[1] for o in ex.orbit]
@@ -122,10 +122,25 @@ class Problem:
         return {}
 
     # -- shared machinery ----------------------------------------------------------
-    def evaluate(self, u: np.ndarray, p: np.ndarray):
-        """Residual, monitors and Jacobians at ``(u, p)`` as numpy arrays (one CasADi call)."""
-        out = self.core(u, p)
-        return tuple(np.array(o) for o in out)
+    def kernel(self, free: tuple[int, ...], pinned: tuple[int, ...] = ()) -> ca.Function:
+        """The hot-path function for free parameters ``free`` (indices) with monitors
+        ``pinned`` added as equations.
+
+        ``kernel(u, p)`` returns one column ``[G; vec(G_y); M; vec(M_y)]``
+        (column-major), with ``y = [u, p[free]]``, ``G = [F; M[pinned]]`` and
+        ``M`` the other monitors: one call, one conversion per Newton step.
+        Derivatives are taken only in the directions that are solved for.
+        """
+        key = (tuple(free), tuple(pinned))
+        if key not in self._kernels:
+            p = self._p
+            y = ca.vertcat(self._u, *[p[i] for i in free])
+            active = [k for k in range(self.n_monitors) if k not in pinned]
+            G = ca.vertcat(self._F, *[self._M[k] for k in pinned])
+            M = ca.vertcat(*[self._M[k] for k in active]) if active else ca.SX(0, 1)
+            out = ca.vertcat(G, ca.vec(ca.jacobian(G, y)), M, ca.vec(ca.jacobian(M, y)))
+            self._kernels[key] = ca.Function(f"kernel_{len(self._kernels)}", [self._u, p], [out])
+        return self._kernels[key]
 
     def batch_pointdata(self, U: np.ndarray, P: np.ndarray) -> list[np.ndarray]:
         """Orbit samples, observables, their time derivatives, stability matrices and

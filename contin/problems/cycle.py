@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ModelError
-from ..flow import dense_flow, flow
+from ..flow import dense_flow, flow, resolution_monitor
 from ..model import CycleObject
 from .. import simulate
 from .base import Expressions, Monitor, Problem
@@ -78,6 +78,10 @@ class Cycle(Problem):
                 f"arrival of {mode} on {surf.name} became tangential"))
             self.monitors.append(Monitor(f"T[{mode}]", f"vanishing:{mode}", True, "existence",
                                          f"duration of {mode} reached zero"))
+            jac = ca.Function("fx", [m.x, p], [ca.jacobian(m.modes[mode].field, m.x)])
+            M.append(resolution_monitor(jac, x0[i], T[i], p, self.opts))
+            self.monitors.append(Monitor(f"resolution[{mode}]", "resolution", True, "numerical",
+                                         f"segment {mode} too long for {self.opts.steps} steps"))
             Phi = ca.jacobian(xe, x0[i])
             fnext = m.vector_field(modes[(i + 1) % k])(xplus, p)
             Rxe = Rx(xe, p)
@@ -97,6 +101,9 @@ class Cycle(Problem):
         return simulate.cycle_guess(self.model, self.decl.modes, x, values)
 
     def stability(self, S: np.ndarray) -> tuple[bool, np.ndarray]:
+        if not np.all(np.isfinite(S)):
+            # a tangential arrival (the fold itself): the saltation matrix is undefined
+            return False, np.full(S.shape[0], np.nan)
         mu = np.linalg.eigvals(S)
         trivial = int(np.argmin(np.abs(mu - 1.0)))
         rest = np.delete(mu, trivial)

@@ -20,7 +20,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ModelError
-from ..flow import dense_flow, flow
+from ..flow import dense_flow, flow, resolution_monitor
 from ..model import GrazingObject
 from .. import simulate
 from .base import Expressions, Monitor, Problem
@@ -50,13 +50,16 @@ class Grazing(Problem):
         dhe = ca.Function("dhe", [m.x, p], [ca.jtimes(ge, m.x, m.modes[obj.mode].field)])
         hl = ca.Function("hl", [m.x, p], [m.surfaces[obj.limit].guard])
         F = ca.vertcat(hs(x0, p), he(xe, p), dhe(xe, p))
-        M = ca.vertcat(hl(x0, p), T)
+        jac = ca.Function("fx", [m.x, p], [ca.jacobian(m.modes[obj.mode].field, m.x)])
+        M = ca.vertcat(hl(x0, p), T, resolution_monitor(jac, x0, T, p, self.opts))
         self.unknown_names = [f"{s}0[{obj.mode}]" for s in m.state_names] + [f"T[{obj.mode}]"]
         self.monitors = [
             Monitor(f"limit[{obj.limit}]", obj.limit_label, True, "non-smooth",
                     f"start point of the grazing orbit reached surface {obj.limit}"),
             Monitor(f"T[{obj.mode}]", f"vanishing:{obj.mode}", True, "existence",
                     f"duration of {obj.mode} reached zero"),
+            Monitor(f"resolution[{obj.mode}]", "resolution", True, "numerical",
+                    f"segment {obj.mode} too long for {self.opts.steps} steps"),
         ]
         pts = dense_flow(field, x0, T, p, self.opts)
         nd = len(pts) - 1

@@ -1,0 +1,384 @@
+"""The ``contin`` command line.
+
+Commands::
+
+    contin branch drillstring --param NAME --from A --to B [--object OBJ|all] [--set NAME=VALUE ...]
+                              [--convention printed|physical] [--out FILE.json|FILE.csv]
+    contin fold drillstring --param NAME [--from A --to B] [--set ...] [--convention ...] [--json]
+    contin fold-curve drillstring --params P1 P2 --from A --to B [--set ...] [--convention ...]
+                                  --out FILE.csv
+    contin models
+    contin --version
+
+Exit codes: 0 success; 1 no solution / no convergence (e.g. no fold in the
+searched range); 2 bad input (unknown model or parameter, value out of range,
+malformed option, unwritable file, command-line syntax); 3 internal error
+(set ``CONTIN_DEBUG=1`` for the traceback); 130 interrupted.  Every error is
+exactly one line on stderr.
+
+:func:`main` takes ``argv`` and returns the exit code, so the CLI can be
+driven in-process (tests, scripts).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Callable, Sequence
+
+from . import __version__
+from .errors import (ContinError, ConvergenceError, FileFormatError, ModelError, NoSolution,
+                     OptionError, ParameterError)
+
+EXIT_OK, EXIT_NO_SOLUTION, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+# ---------------------------------------------------------------------- models by name
+def _drillstring(convention: str | None = None, **values: float):
+    from .models import drillstring
+    if convention is None:
+        return drillstring.pendulum(**values)
+    return drillstring.pendulum(convention=convention, **values)
+
+
+def _drillstring_doc() -> str:
+    from .models import drillstring
+    return (drillstring.__doc__ or "").strip().splitlines()[0]
+
+
+#: name -> factory(convention=None, **parameter overrides) -> HybridModel
+MODELS: dict[str, Callable] = {"drillstring": _drillstring}
+_DESCRIPTIONS: dict[str, Callable[[], str]] = {"drillstring": _drillstring_doc}
+
+
+class UsageError(ContinError):
+    """A command-line usage problem (exit 2)."""
+
+
+class _ArgumentError(UsageError):
+    """An argparse error; its message starts with the (sub)command's name."""
+
+
+def make_model(name: str, convention: str | None, sets: dict[str, float]):
+    try:
+        factory = MODELS[name]
+    except KeyError:
+        raise ModelError(f"unknown model {name!r}; known: {', '.join(MODELS)}") from None
+    return factory(convention=convention, **sets)
+
+
+# ---------------------------------------------------------------------- argument parsing
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line on stderr (exit 2)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise _ArgumentError(f"{self.prog}: {message}")
+
+
+def _parse_sets(items: Sequence[Sequence[str]] | None) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in (x for group in (items or []) for x in group):
+        name, sep, text = item.partition("=")
+        name, text = name.strip(), text.strip()
+        if not sep or not name or not text:
+            raise UsageError(f"malformed --set {item!r}: expected NAME=VALUE, e.g. --set k2=0.9")
+        try:
+            value = float(text)
+        except ValueError:
+            raise UsageError(f"malformed --set {item!r}: {text!r} is not a number") from None
+        out[name] = value
+    return out
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def _add_model_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", help=f"model name ({', '.join(MODELS)})")
+    p.add_argument("--set", dest="sets", action="append", nargs="+", metavar="NAME=VALUE",
+                   help="override a base parameter value (repeatable)")
+    p.add_argument("--convention", default=None,
+                   help="sign convention of the model (drillstring: printed (default) or physical)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="contin",
+                     description="Numerical continuation of non-smooth dynamical systems.")
+    parser.add_argument("--version", action="version", version=f"contin {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("branch", help="follow branches of a model's objects in one parameter")
+    _add_model_args(p)
+    p.add_argument("--param", required=True, help="the continuation parameter")
+    p.add_argument("--from", dest="start", type=_number, required=True, metavar="A",
+                   help="start value of the parameter")
+    p.add_argument("--to", dest="stop", type=_number, required=True, metavar="B",
+                   help="end value of the parameter")
+    p.add_argument("--object", default="all",
+                   help="object to follow (drillstring: fixed-point, stick-slip, unstable) or all "
+                        "(default)")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="write the branches to FILE.json or FILE.csv")
+    p.set_defaults(func=cmd_branch)
+
+    p = sub.add_parser("fold", help="locate the non-smooth fold in one parameter")
+    _add_model_args(p)
+    p.add_argument("--param", required=True, help="the parameter to vary")
+    p.add_argument("--from", dest="start", type=_number, default=None, metavar="A",
+                   help="lower end of the searched range (default: the allowed range)")
+    p.add_argument("--to", dest="stop", type=_number, default=None, metavar="B",
+                   help="upper end of the searched range")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_fold)
+
+    p = sub.add_parser("fold-curve", help="trace the fold in two parameters")
+    _add_model_args(p)
+    p.add_argument("--params", nargs=2, required=True, metavar=("P1", "P2"),
+                   help="P1: the parameter swept from A to B; P2: the parameter the fold is "
+                        "located in at the base value of P1")
+    p.add_argument("--from", dest="start", type=_number, required=True, metavar="A")
+    p.add_argument("--to", dest="stop", type=_number, required=True, metavar="B")
+    p.add_argument("--out", required=True, metavar="FILE.csv", help="write the fold curve here")
+    p.set_defaults(func=cmd_fold_curve)
+
+    p = sub.add_parser("models", help="list the models")
+    p.set_defaults(func=cmd_models)
+    return parser
+
+
+# ---------------------------------------------------------------------- checks
+def _check_param(model, name: str, *values: float | None):
+    model.index(name)  # ParameterError for an unknown name
+    q = model.parameters[name]
+    for v in values:
+        if v is not None:
+            q.check(v)
+    return q
+
+
+def _check_range(name: str, start: float, stop: float) -> None:
+    if start == stop:
+        raise UsageError(f"--from and --to of {name} are equal ({start:g}): give a range")
+
+
+def _check_out(path: str) -> Path:
+    """Refuse an output file that cannot be written, before computing anything."""
+    out = Path(path)
+    if out.is_dir():
+        raise FileFormatError(f"cannot write {path}: it is a directory")
+    if out.suffix.lower() not in (".json", ".csv"):
+        what = f"unknown file type {out.suffix!r}" if out.suffix else "no file type"
+        raise FileFormatError(f"cannot write {path}: {what}, use .json or .csv")
+    parent = out.parent
+    if not parent.is_dir():
+        raise FileFormatError(f"cannot write {path}: folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise FileFormatError(f"cannot write {path}: folder {parent} is not writable")
+    return out
+
+
+def _write(path: Path, save: Callable[[Path], None]) -> None:
+    try:
+        save(path)
+    except OSError as e:
+        raise FileFormatError(f"cannot write {path}: {e.strerror or e}") from None
+
+
+def _fmt(v: float, digits: int = 10) -> str:
+    return f"{v:.{digits}g}" if math.isfinite(v) else str(v)
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(h), *(len(r[j]) for r in rows)) if rows else len(h)
+              for j, h in enumerate(header)]
+    lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths))]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join(lines)
+
+
+def _side_text(side, param: str) -> str:
+    return {-1: f"at lower {param}", 1: f"at higher {param}"}.get(side, "")
+
+
+def _observable(branch) -> str:
+    """The observable shown in tables: the bit speed where there is one."""
+    if "bit_speed_max" in branch.summaries:
+        return "bit_speed"
+    names = [k[:-4] for k in branch.summaries if k.endswith("_max")]
+    return names[0] if names else ""
+
+
+# ---------------------------------------------------------------------- commands
+def cmd_branch(args) -> int:
+    from . import continuation
+    from .branch import save_branches
+    sets = _parse_sets(args.sets)
+    model = make_model(args.model, args.convention, sets)
+    _check_param(model, args.param, args.start, args.stop)
+    _check_range(args.param, args.start, args.stop)
+    out = _check_out(args.out) if args.out else None
+    if args.object == "all":
+        names = list(model.objects)
+    elif args.object in model.objects:
+        names = [args.object]
+    else:
+        raise ParameterError(f"unknown object {args.object!r} for model {model.name}; "
+                             f"known: {', '.join(model.objects)}, all")
+    branches, missing = [], {}
+    for name in names:
+        try:
+            branches.append(continuation.branch(model, name, args.param, args.start, args.stop))
+        except NoSolution as e:
+            if len(names) == 1:
+                raise
+            missing[name] = str(e)
+    if not branches:
+        raise NoSolution(f"no object of model {model.name} exists for {args.param} in "
+                         f"[{args.start:g}, {args.stop:g}]: "
+                         + "; ".join(f"{k}: {v}" for k, v in missing.items()))
+    rows = []
+    for b in branches:
+        obs = _observable(b)
+        vmax = b.summaries.get(f"{obs}_max")
+        vmin = b.summaries.get(f"{obs}_min")
+        for i, p in enumerate(b.values(args.param)):
+            rows.append([b.object, str(i), _fmt(p),
+                         _fmt(vmax[i], 8) if vmax is not None else "",
+                         _fmt(vmin[i], 8) if vmin is not None else "",
+                         "stable" if b.stable[i] else "unstable", b.labels[i]])
+    obs = _observable(branches[0]) or "observable"
+    print(f"model {model.name} ({model.variant or 'default'}), {args.param} from "
+          f"{_fmt(args.start)} to {_fmt(args.stop)}"
+          + ("".join(f", {k}={_fmt(v)}" for k, v in sets.items())))
+    print(_table(["object", "point", args.param, f"{obs}_max", f"{obs}_min", "stability", "label"],
+                 rows))
+    print()
+    print("stop reasons:")
+    for b in branches:
+        print(f"  {b.object}: {b.stop_reason} ({len(b)} points)")
+    for name, why in missing.items():
+        print(f"  {name}: not found ({why})")
+    if out is not None:
+        _write(out, lambda p: save_branches(branches, p))
+        print(f"wrote {len(branches)} branch{'es' if len(branches) != 1 else ''} to {out}")
+    return EXIT_OK
+
+
+def cmd_fold(args) -> int:
+    from . import continuation
+    sets = _parse_sets(args.sets)
+    model = make_model(args.model, args.convention, sets)
+    _check_param(model, args.param, args.start, args.stop)
+    bounds = None
+    if (args.start is None) != (args.stop is None):
+        raise UsageError("--from and --to must be given together (or neither: the allowed range)")
+    if args.start is not None:
+        _check_range(args.param, args.start, args.stop)
+        bounds = (min(args.start, args.stop), max(args.start, args.stop))
+    fold = continuation.locate_fold(model, args.param, bounds=bounds)
+    if args.json:
+        print(json.dumps({
+            "model": model.name, "convention": model.variant, "param": args.param,
+            "value": float(fold.parameters[args.param]),
+            "parameters": {k: float(v) for k, v in fold.parameters.items()},
+            "slip_time": float(fold.slip_time), "period": float(fold.period)}))
+        return EXIT_OK
+    others = ", ".join(f"{k}={_fmt(v)}" for k, v in fold.parameters.items() if k != args.param)
+    print(f"{fold.kind} {fold.label} of {fold.object} in {args.param} "
+          f"(model {model.name}, convention {model.variant})")
+    print(f"  {args.param} = {fold.parameters[args.param]!r}")
+    print(f"  slip time = {_fmt(fold.slip_time)} s, period = {_fmt(fold.period)} s")
+    print(f"  at {others}")
+    side = _side_text(getattr(fold, "side", 0), args.param)
+    print(f"  {fold.message}" + (f"; the {fold.object} cycle exists {side}" if side else ""))
+    return EXIT_OK
+
+
+def cmd_fold_curve(args) -> int:
+    from . import continuation
+    p1, p2 = args.params
+    sets = _parse_sets(args.sets)
+    model = make_model(args.model, args.convention, sets)
+    _check_param(model, p1, args.start, args.stop)
+    _check_param(model, p2)
+    if p1 == p2:
+        raise UsageError(f"--params needs two different parameters, got {p1} twice")
+    _check_range(p1, args.start, args.stop)
+    out = _check_out(args.out)
+    bounds = (min(args.start, args.stop), max(args.start, args.stop))
+    fold = continuation.locate_fold(model, p2)
+    curve = continuation.fold_curve(model, fold, p1, bounds=bounds)
+    _write(out, curve.save)
+    a, b = curve.values(p1), curve.values(p2)
+    print(f"fold curve of {fold.object} in ({p1}, {p2}) (model {model.name}, convention "
+          f"{model.variant}), from the fold {p2}={_fmt(fold.parameters[p2])} at "
+          f"{p1}={_fmt(fold.parameters[p1])}")
+    print(f"  points: {len(curve)}")
+    if len(curve):
+        print(f"  {p1}: {_fmt(float(a.min()))} .. {_fmt(float(a.max()))}")
+        print(f"  {p2}: {_fmt(float(b.min()))} .. {_fmt(float(b.max()))}")
+    side = getattr(curve, "meta", {}).get("exists_side", 0)
+    if side in (-1, 1):
+        print(f"  the {fold.object} cycle exists {'below' if side < 0 else 'above'} the curve "
+              f"({_side_text(side, p2)})")
+    print(f"  stop reason: {curve.stop_reason}")
+    print(f"wrote {out}")
+    return EXIT_OK
+
+
+def cmd_models(args) -> int:
+    for name in MODELS:
+        model = make_model(name, None, {})
+        print(f"{name}: {_DESCRIPTIONS[name]() if name in _DESCRIPTIONS else ''}")
+        print(f"  objects: {', '.join(model.objects)}")
+        print("  parameters: " + ", ".join(
+            f"{q.name}={_fmt(model.values[q.name])} {q.range_text()}" for q in model.parameters.values()))
+    return EXIT_OK
+
+
+# ---------------------------------------------------------------------- entry point
+def _fail(message: str, code: int) -> int:
+    line = " ".join(str(message).split())  # exactly one line
+    print(line, file=sys.stderr)
+    return code
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI on ``argv`` (default ``sys.argv[1:]``); return the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as e:  # --help, --version
+            return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+        return args.func(args)
+    except KeyboardInterrupt:
+        return _fail("interrupted", EXIT_INTERRUPTED)
+    except _ArgumentError as e:
+        return _fail(f"{e}", EXIT_BAD_INPUT)
+    except (NoSolution, ConvergenceError) as e:
+        return _fail(f"contin: {e}", EXIT_NO_SOLUTION)
+    except (ParameterError, OptionError, FileFormatError, ModelError, ContinError) as e:
+        return _fail(f"contin: {e}", EXIT_BAD_INPUT)
+    except BrokenPipeError:
+        # the reader of stdout went away (e.g. `| head`): not an error of ours
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 141  # 128 + SIGPIPE, as a shell reports it
+    except Exception as e:
+        if os.environ.get("CONTIN_DEBUG") == "1":
+            raise
+        return _fail(f"internal error: {type(e).__name__}: {e}", EXIT_INTERNAL)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
