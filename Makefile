@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider tests
+	CONTIN_COMPILE=$${CONTIN_COMPILE:-off} $(PY) -m pytest -q -p no:cacheprovider tests
 
 figures: $(STAMP)
 	$(PY) -m figures all

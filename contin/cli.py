@@ -198,8 +198,8 @@ def _fmt(v: float, digits: int = 10) -> str:
 def _table(header: list[str], rows: list[list[str]]) -> str:
     widths = [max(len(h), *(len(r[j]) for r in rows)) if rows else len(h)
               for j, h in enumerate(header)]
-    lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths))]
-    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)) for r in rows]
+    lines = ["  ".join(h.rjust(w) for h, w in zip(header, widths)).rstrip()]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     return "\n".join(lines)
 
 
@@ -375,9 +375,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             pass
         return 141  # 128 + SIGPIPE, as a shell reports it
     except Exception as e:
+        if _interrupted(e):
+            return _fail("interrupted", EXIT_INTERRUPTED)
         if os.environ.get("CONTIN_DEBUG") == "1":
             raise
         return _fail(f"internal error: {type(e).__name__}: {e}", EXIT_INTERNAL)
+
+
+def _interrupted(exc: BaseException) -> bool:
+    """Whether ``exc`` was caused by a Ctrl-C: a SIGINT that arrives inside a CasADi call
+    surfaces as ``SystemError(... returned a result with an exception set)`` whose cause
+    is the KeyboardInterrupt."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 if __name__ == "__main__":

@@ -115,28 +115,30 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
     ncol = X.shape[1] // npts
     nS = S.shape[1] // npts
     nH = H.shape[1] // npts
+    # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
+    nobs = len(prob.observable_names)
+    G3 = G.reshape(nobs, npts, ncol)
+    Gd3 = Gd.reshape(nobs, npts, ncol)
+    t3 = t.reshape(1, npts, ncol)
+    hi = np.full((nobs, npts), -np.inf)
+    lo = np.full((nobs, npts), np.inf)
+    c = 0
+    for k in prob.segment_samples:
+        h_, l_ = hermite_extrema(t3[..., c:c + k], G3[..., c:c + k], Gd3[..., c:c + k])
+        hi, lo = np.maximum(hi, h_), np.minimum(lo, l_)
+        c += k
     summaries: dict[str, list[float]] = {}
     stable, mults = [], []
     stop_reason = tr.stop_reason
     keep = npts
     for i in range(npts):
         sc = prob.scalars(U[i])
-        c0 = i * ncol
-        seg_bounds = []
-        c = c0
-        for k in prob.segment_samples:
-            seg_bounds.append((c, c + k))
-            c += k
         for j, name in enumerate(prob.observable_names):
-            hi, lo = -math.inf, math.inf
-            for a, b in seg_bounds:
-                h_, l_ = hermite_extrema(t[0, a:b], G[j, a:b], Gd[j, a:b])
-                hi, lo = max(hi, h_), min(lo, l_)
-            sc[f"{name}_max"] = hi
-            sc[f"{name}_min"] = lo
-            sc[f"{name}_start"] = float(G[j, c0])
-        for k, v in sc.items():
-            summaries.setdefault(k, []).append(v)
+            sc[f"{name}_max"] = float(hi[j, i])
+            sc[f"{name}_min"] = float(lo[j, i])
+            sc[f"{name}_start"] = float(G3[j, i, 0])
+        for key, v in sc.items():
+            summaries.setdefault(key, []).append(v)
         st, mu = prob.stability(S[:, i * nS:(i + 1) * nS])
         stable.append(st)
         mults.append(mu)

@@ -113,19 +113,45 @@ def extrapolated_midpoint_step(f: Field, x: ca.SX, h: ca.SX, p: ca.SX,
 
 def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
                 sequence: Sequence[int]) -> list[ca.SX]:
-    """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T``."""
+    """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T``.
+
+    One step is built symbolically once, as a CasADi function, and called
+    ``steps`` times (the calls inline in C++, which keeps building fast).
+    """
+    n, m = x0.shape[0], p.shape[0]
+    xs_, hs_, ps_ = ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m)
+    step = ca.Function("step", [xs_, hs_, ps_],
+                       [extrapolated_midpoint_step(f, xs_, hs_, ps_, sequence)])
     h = T / steps
     xs = [x0]
     for _ in range(steps):
-        xs.append(extrapolated_midpoint_step(f, xs[-1], h, p, sequence))
+        xs.append(step(xs[-1], h, p))
     return xs
 
 
+def is_constant(f: Field, n: int, m: int) -> bool:
+    """True if the vector field does not depend on the state (its flow is exact: x0 + t f)."""
+    x, p = ca.SX.sym("x", n), ca.SX.sym("p", m)
+    return not ca.depends_on(f(x, p), x)
+
+
+def _points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int, seq: Sequence[int]) -> list[ca.SX]:
+    if is_constant(f, x0.shape[0], p.shape[0]):
+        v = f(x0, p)
+        return [x0 + (T * j / steps) * v for j in range(steps + 1)]
+    return flow_points(f, x0, T, p, steps, seq)
+
+
 def flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions) -> ca.SX:
-    """The shooting flow map ``x(T)`` from ``x(0) = x0`` (an ``SX`` expression)."""
+    """The shooting flow map ``x(T)`` from ``x(0) = x0`` (an ``SX`` expression).
+
+    A state-independent vector field (e.g. a stick phase) is integrated exactly.
+    """
+    if is_constant(f, x0.shape[0], p.shape[0]):
+        return x0 + T * f(x0, p)
     return flow_points(f, x0, T, p, opts.steps, opts.sequence)[-1]
 
 
 def dense_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions) -> list[ca.SX]:
     """Samples of the orbit for summaries and plots (``dense_steps + 1`` states)."""
-    return flow_points(f, x0, T, p, opts.dense_steps, opts.dense_sequence)
+    return _points(f, x0, T, p, opts.dense_steps, opts.dense_sequence)

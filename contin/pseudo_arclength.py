@@ -61,6 +61,7 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
     update.  Raises ConvergenceError.
     """
     s = system.scale
+    prev = math.inf
     for it in range(1, max_iter + 1):
         G, J, M, Mj = system.evaluate(z)
         b, bg = border(z, M, Mj)
@@ -73,8 +74,14 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
         except np.linalg.LinAlgError:
             raise ConvergenceError("singular Jacobian") from None
         z = z + dz
-        if np.max(np.abs(dz / s)) <= tol * (1.0 + np.max(np.abs(z / s))):
+        step = float(np.max(np.abs(dz / s)))
+        bound = tol * (1.0 + float(np.max(np.abs(z / s))))
+        # converged: the update is below tolerance, or (Deuflhard's estimate) the error
+        # left after it, theta/(1-theta) * |dz| with contraction theta = |dz|/|dz_prev|, is
+        theta = step / prev
+        if step <= bound or (it > 1 and theta < 0.5 and theta / (1 - theta) * step <= bound):
             return z, it, J, M
+        prev = step
     raise ConvergenceError(f"no convergence in {max_iter} iterations")
 
 

@@ -21,6 +21,7 @@ from typing import Mapping
 import casadi as ca
 import numpy as np
 
+from .. import compiled
 from ..flow import IntegrationOptions
 from ..model import HybridModel
 
@@ -104,6 +105,7 @@ class Problem:
                                      [orbit, times, Gm, Gdm, ex.stability, interior],
                                      ["u", "p"], ["X", "t", "G", "Gd", "S", "H"])
         self._batched: dict[int, ca.Function] = {}
+        self._point_fn: ca.Function | None = None
 
     # -- to be provided by subclasses ---------------------------------------------
     def _build(self) -> tuple[ca.SX, Expressions]:
@@ -138,9 +140,17 @@ class Problem:
             active = [k for k in range(self.n_monitors) if k not in pinned]
             G = ca.vertcat(self._F, *[self._M[k] for k in pinned])
             M = ca.vertcat(*[self._M[k] for k in active]) if active else ca.SX(0, 1)
-            out = ca.vertcat(G, ca.vec(ca.jacobian(G, y)), M, ca.vec(ca.jacobian(M, y)))
-            self._kernels[key] = ca.Function(f"kernel_{len(self._kernels)}", [self._u, p], [out])
+            # one Jacobian of the stacked outputs: the forward sweeps through the flow are shared
+            GM = ca.vertcat(G, M)
+            JGM = ca.jacobian(GM, y)
+            ng = G.shape[0]
+            out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]))
+            fn = ca.Function(f"kernel_{len(self._kernels)}", [self._u, p], [out])
+            self._kernels[key] = compiled.cached(fn, *self._identity(), f"kernel{key}")
         return self._kernels[key]
+
+    def _identity(self) -> tuple[str, ...]:
+        return (self.model.fingerprint(), self.kind, self.obj_name, self.opts.key())
 
     def batch_pointdata(self, U: np.ndarray, P: np.ndarray) -> list[np.ndarray]:
         """Orbit samples, observables, their time derivatives, stability matrices and
@@ -148,5 +158,7 @@ class Problem:
         stacked along columns."""
         k = U.shape[0]
         if k not in self._batched:
-            self._batched[k] = self.pointdata.map(k)
+            if self._point_fn is None:
+                self._point_fn = compiled.cached(self.pointdata, *self._identity(), "pointdata")
+            self._batched[k] = self._point_fn.map(k)
         return [np.array(o) for o in self._batched[k](U.T, P.T)]
