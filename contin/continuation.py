@@ -28,6 +28,8 @@ from .summary import hermite_extrema
 from .system import System
 
 _KINDS = {FixedPointObject: FixedPoint, CycleObject: Cycle, GrazingObject: Grazing}
+#: values tried between start and stop when the object exists at neither
+SCAN = 16
 _PROBLEMS: dict[tuple, Problem] = {}
 
 
@@ -177,7 +179,8 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
 
     The other parameters keep the model's base values.  Where the object
     does not exist at ``start`` the branch is sought from ``stop`` instead
-    (traced towards ``start``).  The branch ends at ``stop``, at a terminal
+    (traced towards ``start``), then at ``SCAN`` values in between (traced
+    towards ``stop``).  The branch ends at ``stop``, at a terminal
     special point (e.g. the non-smooth fold), where the corrector fails, or
     after ``options.max_points``; ``Branch.stop_reason`` says which.
 
@@ -197,17 +200,25 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
     if lo == hi:
         raise OptionError(f"branch: start and stop of {param} are equal ({start:g})")
     prob = problem(model, obj, integration)
-    try:
-        values = model.validate({param: start})
-        system, y0 = _start(prob, values, [param], options)
-        direction = 1.0 if stop > start else -1.0
-    except NoSolution as first:
+    # the object at start; else at stop (traced back); else at the first of a few values
+    # in between where it exists (traced towards stop)
+    if start > 0 and stop > 0 and max(start, stop) / min(start, stop) > 10:
+        between = np.geomspace(start, stop, SCAN + 2)[1:-1]
+    else:
+        between = np.linspace(start, stop, SCAN + 2)[1:-1]
+    seeds = [(start, stop), (stop, start)] + [(float(v), stop) for v in between]
+    first: NoSolution | None = None
+    for seed, towards in seeds:
         try:
-            values = model.validate({param: stop})
+            values = model.validate({param: seed})
             system, y0 = _start(prob, values, [param], options)
-        except (NoSolution, ParameterError):
-            raise first from None
-        direction = 1.0 if start > stop else -1.0
+        except (NoSolution, ParameterError) as e:
+            first = first or (e if isinstance(e, NoSolution) else None)
+            continue
+        direction = 1.0 if towards > seed else -1.0
+        break
+    else:
+        raise first or NoSolution(f"no {obj} between {param}={start:g} and {stop:g}")
     system, tr = _run(system, y0, direction, [(lo, hi)], options)
     return _make_branch(system, tr)
 

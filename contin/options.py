@@ -20,7 +20,7 @@ class ContinuationOptions:
     step : float
         Initial step (default 0.02).
     min_step, max_step : float
-        Step-size limits (defaults 1e-6 and 0.1).
+        Step-size limits (defaults 1e-6 and 0.25).
     max_points : int
         Largest number of points on a branch, special points included (default 2000).
     newton_tol : float
@@ -36,7 +36,7 @@ class ContinuationOptions:
 
     step: float = 0.02
     min_step: float = 1e-6
-    max_step: float = 0.1
+    max_step: float = 0.25
     max_points: int = 2000
     newton_tol: float = 1e-11
     max_newton: int = 8

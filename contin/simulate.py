@@ -79,7 +79,7 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
 
 
 #: Longest segment a guess may simulate, s; a surface not reached by then is never reached.
-T_MAX = 1e4
+T_MAX = 1e3
 
 
 def cycle_guess(model: HybridModel, modes: Sequence[str], x: np.ndarray,
