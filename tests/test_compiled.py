@@ -1,0 +1,56 @@
+"""The disk cache of compiled functions (contin.compiled)."""
+from __future__ import annotations
+
+import shutil
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from contin import compiled
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None,
+                                reason="no C compiler")
+
+
+def small_function() -> ca.Function:
+    x = ca.SX.sym("x", 3)
+    y = ca.vertcat(ca.sin(x[0]) * x[1], x[2] ** 3 - x[0])
+    return ca.Function("small", [x], [y, ca.jacobian(y, x)])
+
+
+def test_sync_compile_then_load(tmp_path, monkeypatch):
+    monkeypatch.setenv("CONTIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CONTIN_COMPILE", "sync")
+    compiled._LOADED.clear()
+    fn = small_function()
+    out = compiled.cached(fn, "test", "small")
+    assert out is not fn                       # the compiled twin
+    assert len(list(tmp_path.glob("*.so"))) == 1
+    assert not list(tmp_path.glob("*.c")) and not list(tmp_path.glob("*.lock"))
+    x = np.array([0.3, -1.2, 2.0])
+    for a, b in zip(out(x), fn(x)):
+        assert np.array_equal(np.array(a), np.array(b))
+    compiled._LOADED.clear()
+    monkeypatch.setenv("CONTIN_COMPILE", "background")
+    again = compiled.cached(fn, "test", "small")   # a new process would load the library
+    assert again is not fn
+
+
+def test_off_and_other_keys_miss(tmp_path, monkeypatch):
+    monkeypatch.setenv("CONTIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CONTIN_COMPILE", "off")
+    fn = small_function()
+    assert compiled.cached(fn, "test", "small") is fn
+    assert compiled.key_of("a", "b") != compiled.key_of("a", "c")
+
+
+def test_unwritable_cache_falls_back(tmp_path, monkeypatch, capsys):
+    target = tmp_path / "file"
+    target.write_text("not a folder")
+    monkeypatch.setenv("CONTIN_CACHE_DIR", str(target / "sub"))
+    monkeypatch.setenv("CONTIN_COMPILE", "background")
+    compiled._LOADED.clear()
+    fn = small_function()
+    assert compiled.cached(fn, "test", "small2") is fn
+    assert "cache unavailable" in capsys.readouterr().err
