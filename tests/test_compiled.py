@@ -54,3 +54,30 @@ def test_unwritable_cache_falls_back(tmp_path, monkeypatch, capsys):
     fn = small_function()
     assert compiled.cached(fn, "test", "small2") is fn
     assert "cache unavailable" in capsys.readouterr().err
+
+
+def test_second_derivatives_match_finite_differences():
+    from contin import continuation
+    from contin.models import drillstring
+    m = drillstring.pendulum()
+    prob = continuation.problem(m, "stick-slip")
+    i = m.index("Omega2")
+    u = prob.guess(m.values)
+    p = m.pvec(m.values)
+    H = np.array(prob.second_derivatives((i,))(u, p))
+    kern = prob.kernel((i,))
+    n, d = prob.n, prob.n + 1
+
+    def jac(y):
+        q = p.copy()
+        q[i] = y[-1]
+        out = np.array(kern(y[:-1], q)).ravel()
+        return out[n:n + n * d].reshape((n, d), order="F")
+
+    y = np.concatenate([u, [p[i]]])
+    for k in range(d):
+        e = np.zeros(d)
+        e[k] = 1e-6 * max(1.0, abs(y[k]))
+        fd = (jac(y + e) - jac(y - e)) / (2 * e[k])
+        for r in range(n):
+            assert np.allclose(H[r].reshape(d, d)[:, k], fd[r], rtol=1e-5, atol=1e-6)

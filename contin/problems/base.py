@@ -149,6 +149,18 @@ class Problem:
             self._kernels[key] = compiled.cached(fn, *self._identity(), f"kernel{key}")
         return self._kernels[key]
 
+    def second_derivatives(self, free: tuple[int, ...]) -> ca.Function:
+        """``(u, p) -> H`` with ``H[i, j*d + k] = d2 F_i / dy_j dy_k``, ``y = [u, p[free]]``,
+        ``d = len(y)``: the residual's second derivatives, exact by algorithmic
+        differentiation (for Newton's method on extended systems, e.g. two-parameter
+        continuation with second-order conditions)."""
+        p = self._p
+        y = ca.vertcat(self._u, *[p[i] for i in free])
+        J = ca.jacobian(self._F, y)
+        rows = [ca.jacobian(J[i, :].T, y) for i in range(J.shape[0])]
+        H = ca.vertcat(*[ca.reshape(r, 1, -1) for r in rows])
+        return ca.Function("second_derivatives", [self._u, p], [H])
+
     def _identity(self) -> tuple[str, ...]:
         return (self.model.fingerprint(), self.kind, self.obj_name, self.opts.key())
 
