@@ -25,7 +25,7 @@ import hashlib
 import os
 import shutil
 import subprocess
-import sys
+import logging
 import time
 from pathlib import Path
 
@@ -56,6 +56,8 @@ def source_hash() -> str:
         h = hashlib.sha256(ca.__version__.encode())
         root = Path(__file__).parent
         for f in sorted(root.rglob("*.py")):
+            if f.name in ("cli.py", "__main__.py"):
+                continue          # the front ends do not shape any compiled function
             h.update(f.name.encode())
             h.update(f.read_bytes())
         _SOURCE_HASH = h.hexdigest()[:16]
@@ -149,5 +151,5 @@ def cached(fn: ca.Function, *key_parts: str) -> ca.Function:
                 _LOADED[key] = f
                 return f
     except OSError as e:  # a read-only or full cache folder must not stop the computation
-        print(f"contin: cache unavailable ({e}); continuing uncompiled", file=sys.stderr)
+        logging.getLogger("contin").info("cache unavailable (%s); continuing uncompiled", e)
     return fn

@@ -29,7 +29,7 @@ from .system import System
 
 _KINDS = {FixedPointObject: FixedPoint, CycleObject: Cycle, GrazingObject: Grazing}
 #: values tried between start and stop when the object exists at neither
-SCAN = 16
+SCAN = 8
 _PROBLEMS: dict[tuple, Problem] = {}
 
 
@@ -74,6 +74,11 @@ def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
     except ConvergenceError as e:
         raise NoSolution(f"no {prob.obj_name} found at "
                          + ", ".join(f"{n}={values[n]:.10g}" for n in free) + f" ({e})") from None
+    _, _, M, _ = system.evaluate(y0)
+    for mon, v in zip(system.monitors, M):
+        if mon.terminal and not v > 0:
+            raise NoSolution(f"no {prob.obj_name} at " + ", ".join(f"{n}={values[n]:.10g}" for n in free)
+                             + f": the solution found is virtual ({mon.message})")
     return system, y0
 
 

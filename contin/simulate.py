@@ -45,12 +45,14 @@ def _fns(model: HybridModel, mode: str):
 def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, float],
             t_max: float, backward: bool = False, surface: str | None = None,
             rtol: float = 1e-11, atol: float = 1e-11, t0: float = 0.0,
-            direction: int | None = None) -> Segment:
+            direction: int | None = None, settle: float = 0.0) -> Segment:
     """Integrate ``mode`` from ``x0`` until its exit surface (or ``surface``) is crossed.
 
     The crossing direction is the surface's declared one, in forward time
     (``direction`` overrides it: the sign of the guard's change in the
-    integration time).  Returns the segment; ``ended_on`` is None
+    integration time).  With ``settle > 0`` the integration also stops where the
+    vector field has fallen below ``settle`` times its initial size (the orbit
+    is coming to rest at an equilibrium).  Returns the segment; ``ended_on`` is None
     when ``t_max`` (s) passed without a crossing.
     """
     f, fx, tr, guard, _ = _fns(model, mode)
@@ -66,10 +68,18 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
         ev.terminal = True
         ev.direction = s.direction * sgn if direction is None else direction
         events.append(ev)
-    sol = solve_ivp(lambda t, y: sgn * np.array(f(y, pv)).ravel(), (0.0, t_max), np.asarray(x0, float),
+    rhs = lambda t, y: sgn * np.array(f(y, pv)).ravel()
+    if settle:
+        # an orbit that comes to rest at an equilibrium never reaches the surface: stop there
+        scale = 1.0 + float(np.max(np.abs(rhs(0.0, np.asarray(x0, float)))))
+        rest = lambda t, y: float(np.max(np.abs(rhs(t, y)))) - settle * scale
+        rest.terminal = True
+        rest.direction = -1
+        events.append(rest)
+    sol = solve_ivp(rhs, (0.0, t_max), np.asarray(x0, float),
                     method="DOP853", rtol=rtol, atol=atol, events=events or None,
                     dense_output=False)
-    hit = bool(events) and len(sol.t_events[0]) > 0
+    hit = surface is not None and len(sol.t_events[0]) > 0
     t = sol.t.copy()
     x = sol.y.copy()
     if hit:
@@ -80,10 +90,18 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
 
 #: Longest segment a guess may simulate, s; a surface not reached by then is never reached.
 T_MAX = 1e3
+#: Tolerance of the simulations that make initial guesses (Newton's method refines them).
+GUESS_TOL = 1e-9
+
+
+def _where(model: HybridModel, values: Mapping[str, float]) -> str:
+    changed = [n for n in model.parameters if values[n] != model.parameters[n].default]
+    return ", ".join(f"{n}={values[n]:.10g}" for n in changed) or "the default parameters"
 
 
 def cycle_guess(model: HybridModel, modes: Sequence[str], x: np.ndarray,
-                values: Mapping[str, float], periods: int = 50, tol: float = 1e-9) -> np.ndarray:
+                values: Mapping[str, float], periods: int = 50, tol: float = 1e-7,
+                name: str = "") -> np.ndarray:
     """Unknowns ``[x0_1, T_1, ..., x0_m, T_m]`` of a cycle, by simulating from ``x``.
 
     Repeats the mode sequence until the start state repeats to ``tol``.
@@ -98,9 +116,10 @@ def cycle_guess(model: HybridModel, modes: Sequence[str], x: np.ndarray,
         u = []
         start = x.copy()
         for mode in modes:
-            seg = segment(model, mode, x, values, t_max)
+            seg = segment(model, mode, x, values, t_max, rtol=GUESS_TOL, atol=GUESS_TOL,
+                          settle=1e-4)
             if seg.ended_on is None:
-                raise NoSolution(f"no {'-'.join(modes)} cycle: mode {mode} started at "
+                raise NoSolution(f"no {name} cycle at {_where(model, values)}: mode {mode} started at "
                                  f"{np.array2string(x, precision=6)} never reaches its exit surface")
             u += list(x) + [seg.t[-1] - seg.t[0]]
             _, _, _, _, reset = _fns(model, mode)
@@ -115,11 +134,11 @@ def grazing_guess(model: HybridModel, decl: GrazingObject, xg: np.ndarray,
     """Unknowns ``[x0, T]`` of a grazing orbit: integrate back from the tangency point ``xg``."""
     # backward in time the orbit returns to where it left `start`: the guard changes
     # as in the surface's declared (entering) direction
-    seg = segment(model, decl.mode, xg, values, T_MAX, backward=True,
-                  surface=decl.start, direction=model.surfaces[decl.start].direction)
+    seg = segment(model, decl.mode, xg, values, T_MAX, backward=True, rtol=GUESS_TOL,
+                  atol=GUESS_TOL, surface=decl.start, direction=model.surfaces[decl.start].direction)
     if seg.ended_on is None:
-        raise NoSolution(f"no grazing orbit {decl.name}: the orbit through the tangency point "
-                         f"never left surface {decl.start}")
+        raise NoSolution(f"no {decl.name} orbit at {_where(model, values)}: the orbit through the "
+                         f"tangency point never left surface {decl.start}")
     return np.concatenate([seg.x[:, -1], [-seg.t[-1]]])
 
 

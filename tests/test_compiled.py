@@ -45,15 +45,16 @@ def test_off_and_other_keys_miss(tmp_path, monkeypatch):
     assert compiled.key_of("a", "b") != compiled.key_of("a", "c")
 
 
-def test_unwritable_cache_falls_back(tmp_path, monkeypatch, capsys):
+def test_unwritable_cache_falls_back(tmp_path, monkeypatch, caplog):
     target = tmp_path / "file"
     target.write_text("not a folder")
     monkeypatch.setenv("CONTIN_CACHE_DIR", str(target / "sub"))
     monkeypatch.setenv("CONTIN_COMPILE", "background")
     compiled._LOADED.clear()
     fn = small_function()
-    assert compiled.cached(fn, "test", "small2") is fn
-    assert "cache unavailable" in capsys.readouterr().err
+    with caplog.at_level("INFO", logger="contin"):
+        assert compiled.cached(fn, "test", "small2") is fn
+    assert "cache unavailable" in caplog.text
 
 
 def test_second_derivatives_match_finite_differences():

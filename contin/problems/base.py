@@ -32,7 +32,9 @@ class Monitor:
 
     ``label`` names the special point at its zero; ``terminal`` ends the branch
     there (the object ceases to exist beyond it); ``kind`` is a free-form
-    description ("non-smooth", "smooth", "existence").
+    description ("non-smooth", "smooth", "existence").  A terminal monitor is
+    positive where the object exists: a starting point where one is not is
+    refused as virtual.
     """
 
     name: str

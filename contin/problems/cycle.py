@@ -98,7 +98,7 @@ class Cycle(Problem):
 
     def guess(self, values: Mapping[str, float]) -> np.ndarray:
         x = np.asarray(self.decl.guess(values), dtype=float)
-        return simulate.cycle_guess(self.model, self.decl.modes, x, values)
+        return simulate.cycle_guess(self.model, self.decl.modes, x, values, name=self.obj_name)
 
     def stability(self, S: np.ndarray) -> tuple[bool, np.ndarray]:
         if not np.all(np.isfinite(S)):

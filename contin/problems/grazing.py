@@ -51,7 +51,9 @@ class Grazing(Problem):
         hl = ca.Function("hl", [m.x, p], [m.surfaces[obj.limit].guard])
         F = ca.vertcat(hs(x0, p), he(xe, p), dhe(xe, p))
         jac = ca.Function("fx", [m.x, p], [ca.jacobian(m.modes[obj.mode].field, m.x)])
-        M = ca.vertcat(hl(x0, p), T, resolution_monitor(jac, x0, T, p, self.opts))
+        # positive before the start point reaches `limit` (crossed in its declared direction)
+        before = -m.surfaces[obj.limit].direction * hl(x0, p)
+        M = ca.vertcat(before, T, resolution_monitor(jac, x0, T, p, self.opts))
         self.unknown_names = [f"{s}0[{obj.mode}]" for s in m.state_names] + [f"T[{obj.mode}]"]
         self.monitors = [
             Monitor(f"limit[{obj.limit}]", obj.limit_label, True, "non-smooth",
