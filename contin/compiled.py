@@ -30,6 +30,7 @@ import time
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
 _SOURCE_HASH: str | None = None
 _LOADED: dict[str, ca.Function] = {}
@@ -153,3 +154,29 @@ def cached(fn: ca.Function, *key_parts: str) -> ca.Function:
     except OSError as e:  # a read-only or full cache folder must not stop the computation
         logging.getLogger("contin").info("cache unavailable (%s); continuing uncompiled", e)
     return fn
+
+
+class Evaluator:
+    """Zero-copy evaluation of a function ``(u, p) -> one column`` (CasADi's buffer
+    interface): about five times less call overhead than ``fn(u, p)``, which matters
+    on the Newton hot path.  Returns a new dense numpy vector each call."""
+
+    def __init__(self, fn: ca.Function) -> None:
+        self._fn = fn
+        self._buf, self._eval = fn.buffer()
+        self._u = np.zeros(fn.nnz_in(0))
+        self._p = np.zeros(fn.nnz_in(1))
+        self._res = np.zeros(fn.nnz_out(0))
+        self._rows = np.array(fn.sparsity_out(0).row(), dtype=np.intp)
+        self._n = fn.size1_out(0)
+        self._buf.set_arg(0, memoryview(self._u))
+        self._buf.set_arg(1, memoryview(self._p))
+        self._buf.set_res(0, memoryview(self._res))
+
+    def __call__(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        self._u[:] = u
+        self._p[:] = p
+        self._eval()
+        out = np.zeros(self._n)
+        out[self._rows] = self._res
+        return out

@@ -66,20 +66,33 @@ def _bounds(model: HybridModel, name: str, start: float, stop: float) -> tuple[f
 
 
 def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
-           opts: ContinuationOptions) -> tuple[System, np.ndarray]:
-    u0 = prob.guess(values)
-    system = System(prob, values, free)
-    try:
-        y0, _ = pal.solve_at(system, system.pack(u0), opts)
-    except ConvergenceError as e:
-        raise NoSolution(f"no {prob.obj_name} found at "
-                         + ", ".join(f"{n}={values[n]:.10g}" for n in free) + f" ({e})") from None
-    _, _, M, _ = system.evaluate(y0)
-    for mon, v in zip(system.monitors, M):
-        if mon.terminal and not v > 0:
-            raise NoSolution(f"no {prob.obj_name} at " + ", ".join(f"{n}={values[n]:.10g}" for n in free)
-                             + f": the solution found is virtual ({mon.message})")
-    return system, y0
+           opts: ContinuationOptions, pinned: Sequence[int] = (),
+           u0: np.ndarray | None = None) -> tuple[System, np.ndarray]:
+    """The object at ``values`` by Newton's method from its guess (or ``u0``), with the
+    integration refined until every segment is resolved.
+
+    Raises NoSolution if Newton fails or the solution is virtual (a terminal monitor
+    not positive)."""
+    where = ", ".join(f"{n}={values[n]:.10g}" for n in free)
+    u = prob.guess(values) if u0 is None else np.asarray(u0, float)
+    while True:
+        system = System(prob, values, free, pinned)
+        try:
+            y0, _ = pal.solve_at(system, system.pack(u), opts)
+        except ConvergenceError as e:
+            raise NoSolution(f"no {prob.obj_name} found at {where} ({e})") from None
+        _, _, M, _ = system.evaluate(y0)
+        coarse = [mon for mon, v in zip(system.monitors, M) if mon.kind == "numerical" and not v > 0]
+        finer = prob.opts.refined()
+        if coarse and finer is not None:
+            prob = problem(prob.model, prob.obj_name, finer)
+            u = y0[: system.n_u]
+            continue
+        for mon, v in zip(system.monitors, M):
+            if mon.terminal and not v > 0:
+                raise NoSolution(f"no {prob.obj_name} at {where}: the solution found is virtual "
+                                 f"({mon.message})")
+        return system, y0
 
 
 def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[float, float]],
@@ -135,7 +148,8 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
         hi, lo = np.maximum(hi, h_), np.minimum(lo, l_)
         c += k
     summaries: dict[str, list[float]] = {}
-    stable, mults = [], []
+    nrow = S.shape[0]
+    stable, M = prob.stabilities(S.reshape(nrow, npts, nS).transpose(1, 0, 2))
     stop_reason = tr.stop_reason
     keep = npts
     for i in range(npts):
@@ -146,9 +160,6 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
             sc[f"{name}_start"] = float(G3[j, i, 0])
         for key, v in sc.items():
             summaries.setdefault(key, []).append(v)
-        st, mu = prob.stability(S[:, i * nS:(i + 1) * nS])
-        stable.append(st)
-        mults.append(mu)
         if nH and np.min(H[:, i * nH:(i + 1) * nH]) < -1e-8 and keep == npts:
             keep = i
     labels = [""] * npts
@@ -159,10 +170,6 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
         p = P[keep]
         stop_reason = (f"orbit crosses a switching surface inside a segment (virtual beyond here) at "
                        + ", ".join(f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx)))
-    width = max(len(m) for m in mults)
-    M = np.full((npts, width), np.nan, complex)
-    for i, m in enumerate(mults):
-        M[i, : len(m)] = m
     b = Branch(model=model.name, variant=model.variant, object=prob.obj_name, kind=prob.kind,
                free=system.free, parameter_names=list(model.parameters),
                unknown_names=prob.unknown_names, P=P[:keep], U=U[:keep],
@@ -350,10 +357,10 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
             raise OptionError(f"fold_curve: bounds of {param} must satisfy low < high, got ({lo:g}, {hi:g})")
         q.check(lo)
         q.check(hi)
-    system = System(prob, values, [param, second], pinned=[names.index(fold.monitor)])
     try:
-        y0, _ = pal.solve_at(system, system.pack(np.asarray(fold.u, float)), options)
-    except ConvergenceError as e:
+        system, y0 = _start(prob, values, [param, second], options,
+                            pinned=[names.index(fold.monitor)], u0=fold.u)
+    except NoSolution as e:
         raise NoSolution(f"fold_curve: could not refine the {fold.label} at {second}="
                          f"{fold.value:.10g} ({e})") from None
     span = (min(lo, base), max(hi, base))

@@ -9,7 +9,7 @@ map that is solved.  Nothing is compiled: the expressions are evaluated by
 CasADi's ``SX`` virtual machine, which costs tens of microseconds per call for
 the sizes used here (see ``docs/design.md``).
 
-Accuracy is set by :class:`IntegrationOptions`.  The default (10 macro steps
+Accuracy is set by :class:`IntegrationOptions`.  The default (12 macro steps
 of order 12) integrates a 5 s slip arc of the drill-string pendulum to about
 3e-12, enough to place folds within 1e-10 of their closed form.
 """
@@ -32,7 +32,7 @@ class IntegrationOptions:
     Parameters
     ----------
     steps : int
-        Macro steps per shooting segment (default 10).
+        Macro steps per shooting segment (default 12).
     sequence : tuple of int
         Step-number sequence of the extrapolated midpoint rule; its length
         ``k`` gives order ``2k`` (default (2, 4, 6, 8, 10, 12): order 12).
@@ -45,15 +45,15 @@ class IntegrationOptions:
         dimensionless; default 1.0).  Beyond it a branch is continued with
         twice the steps, up to ``max_steps``.
     max_steps : int
-        Most macro steps per segment the refinement may reach (default 40).
+        Most macro steps per segment the refinement may reach (default 48).
     """
 
-    steps: int = 10
+    steps: int = 12
     sequence: tuple[int, ...] = (2, 4, 6, 8, 10, 12)
     dense_steps: int = 64
     dense_sequence: tuple[int, ...] = (2, 4, 6, 8)
     resolution: float = 1.0
-    max_steps: int = 40
+    max_steps: int = 48
 
     def __post_init__(self) -> None:
         if not (isinstance(self.resolution, (int, float)) and 0 < self.resolution < 100):

@@ -13,6 +13,7 @@ from typing import Mapping, Sequence
 import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from .errors import NoSolution
 from .model import GrazingObject, HybridModel
@@ -61,14 +62,23 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
         surface = tr.surface if tr is not None else None
     sgn = -1.0 if backward else 1.0
     events = []
+    rhs = lambda t, y: sgn * np.array(f(y, pv)).ravel()
+    d_eff = 0
     if surface is not None:
         s = model.surfaces[surface]
         g = ca.Function("g", [model.x, model.psym], [s.guard])
+        gdot = ca.Function("gdot", [model.x, model.psym],
+                           [ca.jtimes(s.guard, model.x, model.modes[mode].field)])
+        d_eff = s.direction * sgn if direction is None else direction
         ev = lambda t, y: float(g(y, pv))
         ev.terminal = True
-        ev.direction = s.direction * sgn if direction is None else direction
-        events.append(ev)
-    rhs = lambda t, y: sgn * np.array(f(y, pv)).ravel()
+        ev.direction = d_eff
+        # a shallow crossing can fall inside one step (both step ends on the approach
+        # side): the guard's turning points towards the surface are always seen
+        turn = lambda t, y: sgn * float(gdot(y, pv))
+        turn.terminal = False
+        turn.direction = -d_eff
+        events += [ev, turn]
     if settle:
         # an orbit that comes to rest at an equilibrium never reaches the surface: stop there
         scale = 1.0 + float(np.max(np.abs(rhs(0.0, np.asarray(x0, float)))))
@@ -78,13 +88,30 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
         events.append(rest)
     sol = solve_ivp(rhs, (0.0, t_max), np.asarray(x0, float),
                     method="DOP853", rtol=rtol, atol=atol, events=events or None,
-                    dense_output=False)
-    hit = surface is not None and len(sol.t_events[0]) > 0
+                    dense_output=surface is not None)
     t = sol.t.copy()
     x = sol.y.copy()
-    if hit:
-        t[-1] = sol.t_events[0][0]
-        x[:, -1] = sol.y_events[0][0]
+    hit = surface is not None and len(sol.t_events[0]) > 0
+    t_hit = sol.t_events[0][0] if hit else np.inf
+    if surface is not None:
+        thr = 1e-9 * (1.0 + max(abs(float(g(x[:, j], pv))) for j in range(0, x.shape[1],
+                                                                           max(1, x.shape[1] // 8))))
+        for te, ye in zip(sol.t_events[1], sol.y_events[1]):
+            if te >= t_hit:
+                break
+            if te > 1e-9 and d_eff * float(g(ye, pv)) > thr:   # turning point beyond the surface
+                k = max(int(np.searchsorted(t, te)) - 1, 0)
+                h = lambda tt: float(g(sol.sol(tt), pv))
+                t_hit = brentq(h, t[k], te, xtol=1e-14, rtol=1e-14)
+                hit = True
+                keep = t < t_hit
+                t = np.append(t[keep], t_hit)
+                x = np.hstack([x[:, keep], sol.sol(t_hit)[:, None]])
+                break
+        else:
+            if hit:
+                t[-1] = sol.t_events[0][0]
+                x[:, -1] = sol.y_events[0][0]
     return Segment(mode, t0 + sgn * t, x, surface if hit else None)
 
 

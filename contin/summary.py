@@ -15,14 +15,20 @@ def hermite_extrema(t: np.ndarray, g: np.ndarray, gd: np.ndarray) -> tuple[np.nd
 
     ``t``, ``g`` and ``gd`` broadcast together; the last axis holds the samples.
     """
-    t, g, gd = np.broadcast_arrays(t, g, gd)
+    t, g, gd = (np.asarray(a, float) for a in np.broadcast_arrays(t, g, gd))
     hi = np.max(g, axis=-1)
     lo = np.min(g, axis=-1)
     if g.shape[-1] < 2:
         return hi, lo
     h = np.diff(t, axis=-1)
     g0, g1, d0, d1 = g[..., :-1], g[..., 1:], gd[..., :-1], gd[..., 1:]
-    m0, m1 = d0 * h, d1 * h
+    # interior extrema lie where the rate changes sign between two samples
+    cand = (d0 * d1 <= 0) & (h > 0)
+    if not np.any(cand):
+        return hi, lo
+    idx = np.nonzero(cand)
+    g0, g1, h = g0[idx], g1[idx], h[idx]
+    m0, m1 = d0[idx] * h, d1[idx] * h
     # g(s), s in [0, 1], in the Hermite basis; g'(s) = a s^2 + b s + c
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
@@ -31,11 +37,14 @@ def hermite_extrema(t: np.ndarray, g: np.ndarray, gd: np.ndarray) -> tuple[np.nd
         disc = b * b - 4 * a * c
         sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
         roots = ((-b + sq) / (2 * a), (-b - sq) / (2 * a), np.where(a == 0, -c / b, np.nan))
+        best_hi = np.full(g.shape[:-1], -np.inf)
+        best_lo = np.full(g.shape[:-1], np.inf)
+        owner = idx[:-1]
         for s in roots:
-            ok = np.isfinite(s) & (s > 0) & (s < 1) & (h > 0)
+            ok = np.isfinite(s) & (s > 0) & (s < 1)
             s = np.where(ok, s, 0.0)
             val = ((2 * s**3 - 3 * s**2 + 1) * g0 + (s**3 - 2 * s**2 + s) * m0
                    + (-2 * s**3 + 3 * s**2) * g1 + (s**3 - s**2) * m1)
-            hi = np.maximum(hi, np.max(np.where(ok, val, -np.inf), axis=-1))
-            lo = np.minimum(lo, np.min(np.where(ok, val, np.inf), axis=-1))
-    return hi, lo
+            np.maximum.at(best_hi, owner, np.where(ok, val, -np.inf))
+            np.minimum.at(best_lo, owner, np.where(ok, val, np.inf))
+    return np.maximum(hi, best_hi), np.minimum(lo, best_lo)

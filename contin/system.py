@@ -12,6 +12,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from . import compiled
 from .model import HybridModel
 from .problems.base import Monitor, Problem
 
@@ -49,7 +50,7 @@ class System:
         for j, i in enumerate(self.free_idx):
             self.scale[self.n_u + j] = max(1.0, abs(self.p[i]))
         self.evaluations = 0
-        self._kernel = problem.kernel(tuple(self.free_idx), tuple(self.pinned))
+        self._kernel = compiled.Evaluator(problem.kernel(tuple(self.free_idx), tuple(self.pinned)))
         self._n_active = len(self.active)
 
     @property
@@ -76,7 +77,7 @@ class System:
     def evaluate(self, y: np.ndarray):
         """``(G, G_y, M, M_y)`` at ``y`` for the active monitors (one CasADi call)."""
         self.evaluations += 1
-        out = np.asarray(self._kernel(y[: self.n_u], self.params(y))).ravel()
+        out = self._kernel(y[: self.n_u], self.params(y))
         n, d, m = self.n_eq, self.dim, self._n_active
         G = out[:n]
         J = out[n: n + n * d].reshape((n, d), order="F")

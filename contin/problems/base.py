@@ -121,6 +121,12 @@ class Problem:
         """Stability flag and eigenvalues/multipliers from the point data matrix ``S``."""
         raise NotImplementedError
 
+    def stabilities(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`stability` for a stack of matrices ``S[k]``: flags and one row of
+        eigenvalues/multipliers per point (subclasses may vectorise)."""
+        res = [self.stability(Sk) for Sk in S]
+        return np.array([r[0] for r in res], bool), np.array([r[1] for r in res])
+
     def scalars(self, u: np.ndarray) -> dict[str, float]:
         """Summaries read directly off ``u`` (period, segment times)."""
         return {}

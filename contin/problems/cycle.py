@@ -110,6 +110,24 @@ class Cycle(Problem):
         mu = np.concatenate([[mu[trivial]], rest[np.argsort(-np.abs(rest))]])
         return bool(np.all(np.abs(rest) < 1.0)), mu
 
+    def stabilities(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        good = np.all(np.isfinite(S), axis=(1, 2))
+        mu = np.full(S.shape[:2], np.nan, complex)
+        stable = np.zeros(len(S), bool)
+        if np.any(good):
+            ev = np.linalg.eigvals(S[good])
+            trivial = np.argmin(np.abs(ev - 1.0), axis=1)
+            rows = np.arange(len(ev))
+            first = ev[rows, trivial]
+            mask = np.ones(ev.shape, bool)
+            mask[rows, trivial] = False
+            rest = ev[mask].reshape(len(ev), -1)
+            order = np.argsort(-np.abs(rest), axis=1)
+            rest = np.take_along_axis(rest, order, axis=1)
+            mu[good] = np.concatenate([first[:, None], rest], axis=1)
+            stable[good] = np.all(np.abs(rest) < 1.0, axis=1)
+        return stable, mu
+
     def scalars(self, u: np.ndarray) -> dict[str, float]:
         n = len(self.model.state_names)
         k = len(self.segment_modes)
