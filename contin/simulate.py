@@ -15,6 +15,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
+from .compiled import Evaluator
 from .errors import NoSolution
 from .model import GrazingObject, HybridModel
 
@@ -30,16 +31,18 @@ class Segment:
 
 
 def _fns(model: HybridModel, mode: str):
+    """Fast numerical callables of a mode: field, transition, reset; and per surface
+    (cached on the model) its guard and the guard's rate along this mode's flow."""
     cache = model.__dict__.setdefault("_sim_cache", {})
     if mode not in cache:
-        f = model.vector_field(mode)
-        fx = ca.Function("fx", [model.x, model.psym], [ca.jacobian(model.modes[mode].field, model.x)])
+        x, p = model.x, model.psym
+        ev = lambda e: Evaluator(ca.Function("e", [x, p], [ca.densify(ca.vertcat(e))]))
+        field = model.modes[mode].field
         tr = model.transitions.get(mode)
-        guard = reset = None
-        if tr is not None:
-            guard = ca.Function("g", [model.x, model.psym], [model.surfaces[tr.surface].guard])
-            reset = ca.Function("R", [model.x, model.psym], [tr.reset])
-        cache[mode] = (f, fx, tr, guard, reset)
+        reset = ev(tr.reset) if tr is not None else None
+        guards = {name: (ev(s.guard), ev(ca.jtimes(s.guard, x, field)))
+                  for name, s in model.surfaces.items()}
+        cache[mode] = (ev(field), tr, reset, guards)
     return cache[mode]
 
 
@@ -56,19 +59,19 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
     is coming to rest at an equilibrium).  Returns the segment; ``ended_on`` is None
     when ``t_max`` (s) passed without a crossing.
     """
-    f, fx, tr, guard, _ = _fns(model, mode)
+    f, tr, _, guards = _fns(model, mode)
     pv = model.pvec(values)
     if surface is None:
         surface = tr.surface if tr is not None else None
     sgn = -1.0 if backward else 1.0
     events = []
-    rhs = lambda t, y: sgn * np.array(f(y, pv)).ravel()
+    rhs = lambda t, y: sgn * f(y, pv)
     d_eff = 0
     if surface is not None:
         s = model.surfaces[surface]
-        g = ca.Function("g", [model.x, model.psym], [s.guard])
-        gdot = ca.Function("gdot", [model.x, model.psym],
-                           [ca.jtimes(s.guard, model.x, model.modes[mode].field)])
+        g1, gdot1 = guards[surface]
+        g = lambda y, q: g1(y, q)[0]
+        gdot = lambda y, q: gdot1(y, q)[0]
         d_eff = s.direction * sgn if direction is None else direction
         ev = lambda t, y: float(g(y, pv))
         ev.terminal = True
@@ -149,8 +152,8 @@ def cycle_guess(model: HybridModel, modes: Sequence[str], x: np.ndarray,
                 raise NoSolution(f"no {name} cycle at {_where(model, values)}: mode {mode} started at "
                                  f"{np.array2string(x, precision=6)} never reaches its exit surface")
             u += list(x) + [seg.t[-1] - seg.t[0]]
-            _, _, _, _, reset = _fns(model, mode)
-            x = np.array(reset(seg.x[:, -1], model.pvec(values))).ravel()
+            reset = _fns(model, mode)[2]
+            x = reset(seg.x[:, -1], model.pvec(values))
         if np.max(np.abs(x - start)) <= tol * (1 + np.max(np.abs(x))):
             break
     return np.array(u)
@@ -183,7 +186,7 @@ def hybrid(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, f
         t = seg.t[-1]
         if seg.ended_on is None or t >= t_end:
             break
-        _, _, tr, _, reset = _fns(model, mode)
-        x = np.array(reset(seg.x[:, -1], pv)).ravel()
+        _, tr, reset, _ = _fns(model, mode)
+        x = reset(seg.x[:, -1], pv)
         mode = tr.target
     return out
