@@ -1,6 +1,6 @@
 """Independent references for the drill-string pendulum (does NOT import contin).
 
-Everything here is written from ``docs``/``shared/reference/model.md`` only:
+Everything here is written from the equations of /work/shared/reference/model.md only:
 
 * :class:`ClosedForm` -- the k2 = 0 closed form (physical convention; the printed
   convention is its mirror image ``phi = (Tbs_p + Tbd_p)/k1 - psi`` and has the same
