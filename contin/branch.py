@@ -157,6 +157,11 @@ class Branch:
         return (f"Branch({self.object!r} in {'/'.join(self.free)}, {len(self)} points, "
                 f"special=[{sp}], stop={self.stop_reason!r})")
 
+    @property
+    def interrupted(self) -> bool:
+        """True if Ctrl-C ended the branch (it holds what was computed until then)."""
+        return self.stop_reason.startswith("interrupted") or "; high end: interrupted" in self.stop_reason
+
     def values(self, name: str | None = None) -> np.ndarray:
         """Values of parameter ``name`` (default: the primary free parameter) at every point."""
         name = name or self.free[0]

@@ -100,7 +100,7 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
     """Trace from ``y0``; where a segment outgrows its integration steps, rebuild the
     problem with twice the steps and go on from the last resolved point."""
     tr = pal.trace(system, y0, direction, limits, opts)
-    while tr.events and tr.events[-1].label == "resolution":
+    while tr.events and tr.events[-1].label == "resolution" and not tr.stop_reason.startswith("interrupted"):
         finer = system.problem.opts.refined()
         if finer is None or len(tr.Y) < 2:
             break
@@ -251,6 +251,9 @@ def follow(model: HybridModel, param: str, start: float | None = None, stop: flo
         except NoSolution:
             if objects is not None and len(names) == 1:
                 raise
+            continue
+        if out[name].interrupted:
+            break
     return out
 
 

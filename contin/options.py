@@ -17,8 +17,8 @@ class ContinuationOptions:
 
     Parameters
     ----------
-    step : float
-        Initial step (default 0.02).
+    step : float, optional
+        Initial step (default: 0.02, or ``max_step`` if that is smaller).
     min_step, max_step : float
         Step-size limits (defaults 1e-6 and 0.25).
     max_points : int
@@ -34,7 +34,7 @@ class ContinuationOptions:
         larger turn is taken as a jump to another branch and the step is retried smaller.
     """
 
-    step: float = 0.02
+    step: float | None = None
     min_step: float = 1e-6
     max_step: float = 0.25
     max_points: int = 2000
@@ -44,6 +44,9 @@ class ContinuationOptions:
     max_angle: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.step is None:
+            mx = self.max_step if isinstance(self.max_step, (int, float)) else 0.02
+            object.__setattr__(self, "step", min(0.02, mx) if mx > 0 else 0.02)
         for name in ("step", "min_step", "max_step", "newton_tol", "locate_tol", "max_angle"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:

@@ -110,8 +110,35 @@ def _monitor(k: int) -> Border:
     return lambda z, M, Mj: (M[k], Mj[k])
 
 
+def interrupted(exc: BaseException) -> bool:
+    """True for Ctrl-C, also when CasADi's Python layer wrapped it in a SystemError."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
 def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
           opts: ContinuationOptions, along: np.ndarray | None = None) -> Trace:
+    """Follow the branch through ``y0``; see :func:`_trace`.  Ctrl-C ends the branch
+    with what was computed so far (stop reason ``"interrupted ..."``)."""
+    partial = Trace([y0], [0], [], "interrupted before the first step")
+    try:
+        return _trace(system, y0, direction, bounds, opts, along, partial)
+    except (KeyboardInterrupt, SystemError) as e:
+        if not interrupted(e):
+            raise
+        p = system.params(partial.Y[-1])
+        partial.stop_reason = "interrupted at " + ", ".join(
+            f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx))
+        return partial
+
+
+def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
+           opts: ContinuationOptions, along: np.ndarray | None, partial: Trace) -> Trace:
     """Follow the branch through ``y0`` (a solution).
 
     Parameters
@@ -132,10 +159,8 @@ def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[f
         t = t if t @ along >= 0 else -t
     elif t[k0] * direction < 0 or (t[k0] == 0 and direction < 0):
         t = -t
-    Y = [y0]
-    iters = [0]
+    Y, iters, events = partial.Y, partial.newton_iterations, partial.events
     mons = [M]
-    events: list[Event] = []
     ds = opts.step
     y = y0
     monitors = system.monitors
