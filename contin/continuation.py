@@ -58,6 +58,22 @@ def _check_param(model: HybridModel, name: str) -> None:
     model.index(name)
 
 
+def _interval(model: HybridModel, name: str, bounds: tuple[float, float] | None,
+              caller: str) -> tuple[float, float]:
+    """Checked ``(low, high)`` for ``name``: ``bounds``, or its whole allowed range."""
+    q = model.parameters[name]
+    if bounds is None:
+        return q.closed_range()
+    try:
+        lo, hi = float(bounds[0]), float(bounds[1])
+    except (TypeError, ValueError, IndexError):
+        raise OptionError(f"{caller}: bounds of {name} must be two numbers (low, high), "
+                          f"got {bounds!r}") from None
+    if not lo < hi:
+        raise OptionError(f"{caller}: bounds of {name} must satisfy low < high, got ({lo:g}, {hi:g})")
+    return q.check(lo), q.check(hi)
+
+
 def _bounds(model: HybridModel, name: str, start: float, stop: float) -> tuple[float, float]:
     q = model.parameters[name]
     q.check(start)
@@ -279,16 +295,7 @@ def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | No
         obj = cycles[0]
     q = model.parameters[param]
     base = model.values[param]
-    if bounds is None:
-        lo, hi = q.low, q.high
-        lo = lo if not q.low_open else (lo + 1e-9 * max(1.0, abs(lo)) if lo != 0 else 1e-9 * max(1.0, abs(base)))
-        hi = hi if not q.high_open else hi - 1e-9 * max(1.0, abs(hi))
-    else:
-        lo, hi = float(bounds[0]), float(bounds[1])
-        if not lo < hi:
-            raise OptionError(f"locate_fold: bounds must satisfy low < high, got ({lo:g}, {hi:g})")
-        q.check(lo)
-        q.check(hi)
+    lo, hi = _interval(model, param, bounds, "locate_fold")
     reasons = []
     for stop in (hi, lo):
         if stop == base:
@@ -352,14 +359,7 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
     values = model.validate(fold.parameters)
     q = model.parameters[param]
     base = values[param]
-    if bounds is None:
-        lo, hi = q.closed_range()
-    else:
-        lo, hi = float(bounds[0]), float(bounds[1])
-        if not lo < hi:
-            raise OptionError(f"fold_curve: bounds of {param} must satisfy low < high, got ({lo:g}, {hi:g})")
-        q.check(lo)
-        q.check(hi)
+    lo, hi = _interval(model, param, bounds, "fold_curve")
     try:
         system, y0 = _start(prob, values, [param, second], options,
                             pinned=[names.index(fold.monitor)], u0=fold.u)
