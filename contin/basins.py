@@ -56,10 +56,6 @@ class _Unsupported(Exception):
     pass
 
 
-def _f(fun):
-    return lambda *a: fun(*a)
-
-
 def _cmp(fun):
     return lambda a, b: np.asarray(fun(a, b), float) * 1.0
 
@@ -374,8 +370,8 @@ def _mode_steps(model: HybridModel, backend: str) -> dict[str, _ModeStep]:
 def integrate(model: HybridModel, x0, t_end: float, dt: float, mode0: str | Sequence = None, *,
               values: Mapping[str, float] | None = None,
               stop: Callable[[Batch], np.ndarray] | None = None, stop_every: int = 10,
-              stop_on_entry: Sequence[str] = (), record: bool = False, max_events: int = 4, progress=False,
-              backend: str = "auto") -> Batch:
+              stop_on_entry: Sequence[str] = (), record: bool = False, max_events: int = 4,
+              progress=None, backend: str = "auto") -> Batch:
     """Simulate many initial states of the hybrid model at once.
 
     Parameters
@@ -405,8 +401,8 @@ def integrate(model: HybridModel, x0, t_end: float, dt: float, mode0: str | Sequ
         ``Batch.truncated``.
     progress : callable, bool or None
         ``progress(fraction)`` is called as the integration proceeds; ``True``
-        draws a bar on stderr, ``None`` draws it only when stderr is a terminal,
-        ``False`` (default) is quiet.
+        draws a bar on stderr, ``None`` (default) draws it only when stderr is a
+        terminal, ``False`` is quiet.
     backend : {"auto", "numpy", "casadi"}
         How the CasADi functions are evaluated (see :class:`Vectorised`).
     """

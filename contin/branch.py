@@ -20,10 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from .errors import FileFormatError
+from .errors import FileFormatError, ModelError
 
 FORMAT = "contin-branch"
 META = ["model", "variant", "object", "kind", "free", "stop_reason", "meta", "special"]
+#: CSV columns after META: on each branch's first row its number of rows, on the file's
+#: first row the number of branches (a file cut at the end of a line is then detected)
+COUNTS = ["rows", "branches"]
 VERSION = 1
 
 
@@ -87,21 +90,45 @@ class SpecialPoint:
         return self.summary[keys[0]] if keys else math.nan
 
 
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def atomic_write(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
+    """Write ``text`` to ``path`` through a temporary file in the same folder and a rename.
+
+    Whatever goes wrong (an error, Ctrl-C), ``path`` is either the complete new file or
+    untouched, and no temporary file is left behind.  The new file gets the mode of the
+    file it replaces, or the one ``open()`` would give it (``0o666`` less the umask).
+
+    Raises
+    ------
+    OSError
+        The folder does not exist or is not writable, the disk is full, ...; the
+        exception names ``path`` (not the temporary file).
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
+        mode = path.stat().st_mode & 0o7777 if path.is_file() else 0o666 & ~_umask()
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    except OSError as e:
+        raise type(e)(e.errno, e.strerror, str(path)) from None
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, mode)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(e, OSError) and e.errno is not None and e.filename != str(path):
+            raise type(e)(e.errno, e.strerror, str(path)) from None
         raise
 
 
@@ -110,8 +137,41 @@ def _enc(v: float) -> Any:
     return v if math.isfinite(v) else repr(v)
 
 
+def _rows(a: np.ndarray, n: int) -> np.ndarray:
+    """``a`` as ``n`` rows (also for ``n = 0``, where ``reshape(0, -1)`` is ambiguous)."""
+    if a.ndim == 2 and a.shape[0] == n:
+        return a
+    return a.reshape(n, -1) if n else a.reshape(0, 0)
+
+
 def _dec(v: Any) -> float:
-    return float(v)
+    if isinstance(v, bool) or not isinstance(v, (int, float, str)):
+        raise FileFormatError(f"branch file is corrupt: {v!r} is not a number")
+    try:
+        return float(v)
+    except ValueError:
+        raise FileFormatError(f"branch file is corrupt: {v!r} is not a number") from None
+
+
+def _expect(ok: bool, message: str) -> None:
+    if not ok:
+        raise FileFormatError(f"branch file is inconsistent: {message}")
+
+
+def _matrix(rows: Any, n: int, width: int, what: str) -> np.ndarray:
+    """``n`` rows of ``width`` numbers as an array (n, width)."""
+    _expect(isinstance(rows, list) and len(rows) == n
+            and all(isinstance(r, list) and len(r) == width for r in rows),
+            f"{what} must be {n} rows of {width} numbers")
+    return np.array([[_dec(v) for v in r] for r in rows], float).reshape(n, width)
+
+
+def _column(values: Any, n: int, what: str, types: tuple) -> list:
+    _expect(isinstance(values, list) and len(values) == n,
+            f"{what} must have {n} entries (one per point)")
+    ok = all(isinstance(v, types) and (bool in types or not isinstance(v, bool)) for v in values)
+    _expect(ok, f"{what} has entries of the wrong type (expected {types[0].__name__})")
+    return values
 
 
 class Branch:
@@ -135,10 +195,10 @@ class Branch:
         self.parameter_names = list(parameter_names)
         self.unknown_names = list(unknown_names)
         self.P = np.asarray(P, float).reshape(-1, len(parameter_names))
-        self.U = np.asarray(U, float).reshape(len(self.P), -1)
+        self.U = _rows(np.asarray(U, float), len(self.P))
         self.summaries = {k: np.asarray(v, float) for k, v in summaries.items()}
         self.stable = np.asarray(stable, bool)
-        self.multipliers = np.asarray(multipliers, complex).reshape(len(self.P), -1)
+        self.multipliers = _rows(np.asarray(multipliers, complex), len(self.P))
         self.newton_iterations = np.asarray(newton_iterations, int)
         self.labels = list(labels)
         self.special = list(special)
@@ -160,7 +220,8 @@ class Branch:
     @property
     def interrupted(self) -> bool:
         """True if Ctrl-C ended the branch (it holds what was computed until then)."""
-        return self.stop_reason.startswith("interrupted") or "; high end: interrupted" in self.stop_reason
+        r = self.stop_reason
+        return r.startswith(("interrupted", "low end: interrupted")) or "; high end: interrupted" in r
 
     def values(self, name: str | None = None) -> np.ndarray:
         """Values of parameter ``name`` (default: the primary free parameter) at every point."""
@@ -183,7 +244,10 @@ class Branch:
 
     def _special(self, i: int, label: str, kind: str, message: str, monitor: str) -> SpecialPoint:
         k = self.parameter_names.index(self.free[0])
-        side = int(np.sign(self.P[0, k] - self.P[i, k])) if i == len(self) - 1 and i > 0 else 0
+        side = 0
+        if len(self) > 1 and i in (0, len(self) - 1):      # an end: the object lies inwards
+            j = 1 if i == 0 else i - 1
+            side = int(np.sign(self.P[j, k] - self.P[i, k]))
         return SpecialPoint(label, kind, i, self.parameters_at(i), self.point_summary(i), message,
                             self.object, list(self.free), monitor, self.U[i].copy(), side)
 
@@ -199,14 +263,27 @@ class Branch:
 
         A loaded branch needs the ``model`` it was computed with.
         """
-        prob = self._problem
-        if prob is None or integration is not None:
-            if model is None:
-                raise ValueError("this branch was loaded from a file: pass model= to rebuild orbits")
-            from .continuation import problem as make_problem
+        n = len(self)
+        if isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)):
+            raise TypeError(f"orbit: point index must be an integer, got {i!r}")
+        if not -n <= i < n:
+            raise IndexError(f"orbit: point {i} does not exist (the branch has {n} points)")
+        i = int(i) % n
+        if model is not None:
             check_model(self, model)
+        prob = self._problem
+        if prob is None or integration is not None or (model is not None and prob.model is not model):
+            if model is None:
+                raise ModelError("this branch was loaded from a file: pass model= to rebuild orbits")
+            from .continuation import problem as make_problem
             prob = make_problem(model, self.object, integration)
-        X, t, *_ = prob.batch_pointdata(self.U[i:i + 1], self.P[i:i + 1])
+            if list(prob.unknown_names) != self.unknown_names:
+                raise FileFormatError(
+                    f"branch has unknowns {', '.join(self.unknown_names)}, object {self.object} of "
+                    f"model {model.name} has {', '.join(prob.unknown_names)}: another version of the model")
+        # the problem takes the parameters in the model's order (a CSV stores the free ones first)
+        order = [self.parameter_names.index(n) for n in prob.model.parameters]
+        X, t, *_ = prob.batch_pointdata(self.U[i:i + 1], self.P[i:i + 1][:, order])
         out = []
         c = 0
         t0 = 0.0
@@ -239,33 +316,86 @@ class Branch:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "Branch":
+        """The branch of a :meth:`to_dict` dictionary, checked for completeness and consistency.
+
+        Raises
+        ------
+        FileFormatError
+            Not a branch dictionary, another version, or incomplete or inconsistent content
+            (the message names the field).
+        """
         if not isinstance(d, dict) or d.get("format") != FORMAT:
+            if isinstance(d, dict) and d.get("format") == FORMAT + "s":
+                raise FileFormatError(f"this file holds several branches (format {FORMAT}s): "
+                                      f"read it with contin.load_branches")
             raise FileFormatError("not a contin branch file (missing format: contin-branch)")
         if d.get("version") != VERSION:
             raise FileFormatError(f"branch file version {d.get('version')!r} is not supported "
                                   f"(this contin reads version {VERSION})")
         try:
+            names = {}
+            for key in ("model", "variant", "object", "kind", "stop_reason"):
+                _expect(isinstance(d[key], str), f"{key} must be a string, got {d[key]!r}")
+            for key in ("free", "parameter_names", "unknown_names"):
+                v = d[key]
+                _expect(isinstance(v, list) and all(isinstance(x, str) for x in v),
+                        f"{key} must be a list of names, got {v!r}")
+                names[key] = v
+            pnames, free = names["parameter_names"], names["free"]
+            _expect(len(set(pnames)) == len(pnames), f"parameter_names repeat a name: {pnames}")
+            _expect(bool(free), "free lists no parameter")
+            bad = [f for f in free if f not in pnames]
+            _expect(not bad, f"free parameter(s) {', '.join(bad)} not among parameter_names "
+                             f"({', '.join(pnames)})")
             pts = d["points"]
-            dec = lambda rows: np.array([[_dec(v) for v in r] for r in rows], float)
-            P = dec(pts["parameters"])
-            n = len(P)
-            U = dec(pts["unknowns"]).reshape(n, -1)
-            mu = dec(pts["multipliers_re"]).reshape(n, -1) + 1j * dec(pts["multipliers_im"]).reshape(n, -1)
-            summaries = {k: np.array([_dec(v) for v in a]) for k, a in d["summaries"].items()}
+            _expect(isinstance(pts, dict), "points must be an object")
+            rows = pts["parameters"]
+            _expect(isinstance(rows, list), "points.parameters must be a list of rows")
+            n = len(rows)
+            P = _matrix(rows, n, len(pnames), "points.parameters")
+            U = _matrix(pts["unknowns"], n, len(names["unknown_names"]), "points.unknowns")
+            re_, im_ = pts["multipliers_re"], pts["multipliers_im"]
+            width = len(re_[0]) if n and isinstance(re_, list) and isinstance(re_[0], list) else 0
+            mu = (_matrix(re_, n, width, "points.multipliers_re")
+                  + 1j * _matrix(im_, n, width, "points.multipliers_im"))
+            for what, a in (("parameter", P), ("unknown", U)):
+                bad_rows = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
+                if bad_rows.size:
+                    _expect(False, f"non-finite {what} value at point {int(bad_rows[0])}")
+            stable = _column(pts["stable"], n, "points.stable", (bool,))
+            iters = _column(pts["newton_iterations"], n, "points.newton_iterations", (int,))
+            labels = _column(pts["label"], n, "points.label", (str,))
+            summ = d["summaries"]
+            _expect(isinstance(summ, dict), "summaries must be an object")
+            summaries = {}
+            for k, a in summ.items():
+                _expect(isinstance(a, list) and len(a) == n,
+                        f"summary {k!r} must have {n} values (one per point)")
+                summaries[k] = np.array([_dec(v) for v in a], float)
+            meta = d.get("meta", {})
+            _expect(isinstance(meta, dict), "meta must be an object")
+            specials = d["special_points"]
+            _expect(isinstance(specials, list), "special_points must be a list")
             b = cls(model=d["model"], variant=d["variant"], object=d["object"], kind=d["kind"],
-                    free=d["free"], parameter_names=d["parameter_names"],
-                    unknown_names=d["unknown_names"], P=P, U=U, summaries=summaries,
-                    stable=pts["stable"], multipliers=mu, newton_iterations=pts["newton_iterations"],
-                    labels=pts["label"], special=[], stop_reason=d["stop_reason"],
-                    meta=d.get("meta", {}))
-            for s in d["special_points"]:
-                i = int(s["index"])
-                b.special.append(b._special(i, s["label"], s["kind"], s["message"],
-                                            s.get("monitor", "")))
-        except (KeyError, TypeError, ValueError, IndexError) as e:
+                    free=free, parameter_names=pnames, unknown_names=names["unknown_names"],
+                    P=P, U=U, summaries=summaries, stable=stable, multipliers=mu,
+                    newton_iterations=iters, labels=labels, special=[],
+                    stop_reason=d["stop_reason"], meta=meta)
+            for sp in specials:
+                _expect(isinstance(sp, dict), "special_points must be a list of objects")
+                i = sp["index"]
+                _expect(isinstance(i, int) and not isinstance(i, bool) and 0 <= i < n,
+                        f"special point index {i!r} is not a point of the branch (0..{n - 1})")
+                for key in ("label", "kind", "message"):
+                    _expect(isinstance(sp[key], str), f"special point {key} must be a string")
+                b.special.append(b._special(i, sp["label"], sp["kind"], sp["message"],
+                                            str(sp.get("monitor", ""))))
+        except KeyError as e:
+            raise FileFormatError(f"branch file is incomplete (missing {e})") from None
+        except (TypeError, ValueError, IndexError, AttributeError) as e:
+            if isinstance(e, FileFormatError):
+                raise
             raise FileFormatError(f"branch file is incomplete or corrupt ({type(e).__name__}: {e})") from None
-        if any(len(a) != n for a in summaries.values()) or len(b.stable) != n or len(b.labels) != n:
-            raise FileFormatError("branch file is inconsistent: columns of different lengths")
         return b
 
     def csv_columns(self) -> tuple[list[str], list[dict[str, str]]]:
@@ -331,24 +461,49 @@ class Branch:
     @classmethod
     def from_csv(cls, text: str) -> list["Branch"]:
         """All branches in a CSV written by :func:`branches_to_csv`."""
-        rows = list(csv.reader(io.StringIO(text)))
+        try:
+            rows = list(csv.reader(io.StringIO(text)))
+        except csv.Error as e:
+            raise FileFormatError(f"branch CSV is corrupt ({e})") from None
+        if not rows or not set(META) <= set(rows[0]):
+            missing = sorted(set(META) - set(rows[0] if rows else []))
+            raise FileFormatError(f"not a contin branch CSV (missing columns {', '.join(missing)})")
         if len(rows) < 2:
-            raise FileFormatError("branch CSV has no data rows")
+            raise FileFormatError("branch CSV has no data rows (truncated after the header?)")
         head, body = rows[0], rows[1:]
-        if not set(META) <= set(head):
-            raise FileFormatError(f"not a contin branch CSV (missing columns "
-                                  f"{', '.join(sorted(set(META) - set(head)))})")
         if any(len(r) != len(head) for r in body):
             raise FileFormatError("branch CSV is truncated or corrupt (rows of different lengths)")
         dicts = [dict(zip(head, r)) for r in body]
         groups: list[list[dict[str, str]]] = []
-        for r in dicts:
-            if r["stop_reason"] or not groups:
-                groups.append([])
-            groups[-1].append(r)
+        if COUNTS[0] in head:
+            # written with row counts: each branch's first row says how many rows it has,
+            # the file's first row how many branches, so a cut at a line end is seen
+            k = 0
+            while k < len(dicts):
+                text_n = dicts[k][COUNTS[0]]
+                if not text_n.isdigit() or int(text_n) < 1:
+                    raise FileFormatError(f"branch CSV is corrupt: row {k + 2} should start a branch "
+                                          f"and give its number of rows, got {text_n!r}")
+                n = int(text_n)
+                if k + n > len(dicts):
+                    raise FileFormatError(f"branch CSV is truncated: branch {len(groups) + 1} should "
+                                          f"have {n} rows, the file has {len(dicts) - k}")
+                groups.append(dicts[k:k + n])
+                k += n
+            expected = dicts[0][COUNTS[1]]
+            if not expected.isdigit() or int(expected) != len(groups):
+                raise FileFormatError(f"branch CSV is truncated or corrupt: it should hold "
+                                      f"{expected or '?'} branches, found {len(groups)}")
+        else:   # written before row counts existed
+            for r in dicts:
+                if r["stop_reason"] or not groups:
+                    groups.append([])
+                groups[-1].append(r)
         try:
             return [cls._from_rows(head, g) for g in groups]
-        except (KeyError, ValueError, IndexError) as e:
+        except (KeyError, ValueError, IndexError, TypeError) as e:
+            if isinstance(e, FileFormatError):
+                raise
             raise FileFormatError(f"branch CSV is corrupt ({type(e).__name__}: {e})") from None
 
     def save(self, path: str | os.PathLike) -> None:
@@ -358,6 +513,7 @@ class Branch:
         if suffix == ".json":
             text = json.dumps(self.to_dict(), indent=1) + "\n"
         elif suffix == ".csv":
+            _csv_writable([self], path)
             text = self.to_csv()
         else:
             raise FileFormatError(f"unknown branch file type {path.suffix!r} for {path}: use .json or .csv")
@@ -365,22 +521,60 @@ class Branch:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Branch":
-        """Read a branch written by :meth:`save`."""
+        """Read a branch written by :meth:`save` (of a CSV holding several: the first).
+
+        Raises
+        ------
+        FileFormatError
+            The file is missing or unreadable, not a branch file, truncated or corrupt
+            (the message starts with the file's name).
+        """
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as e:
-            raise FileFormatError(f"cannot read branch file {path}: {e.strerror or e}") from None
-        suffix = path.suffix.lower()
-        if suffix == ".json":
-            try:
-                d = json.loads(text)
-            except json.JSONDecodeError as e:
-                raise FileFormatError(f"branch file {path} is not valid JSON ({e.msg} at line {e.lineno})") from None
-            return cls.from_dict(d)
-        if suffix == ".csv":
+        suffix, text = _read(path)
+        with _naming(path):
+            if suffix == ".json":
+                return cls.from_dict(_json(path, text))
             return cls.from_csv(text)[0]
+
+
+def _read(path: Path) -> tuple[str, str]:
+    """The file's type (``.json``/``.csv``) and text; FileFormatError for anything else."""
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".csv"):
         raise FileFormatError(f"unknown branch file type {path.suffix!r} for {path}: use .json or .csv")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise FileFormatError(f"cannot read branch file {path}: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise FileFormatError(f"branch file {path} is not text (byte {e.start} is not UTF-8): "
+                              f"not a contin branch file") from None
+    if not text.strip():
+        raise FileFormatError(f"branch file {path} is empty")
+    return suffix, text
+
+
+def _json(path: Path, text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise FileFormatError(f"branch file {path} is not valid JSON ({e.msg} at line {e.lineno}"
+                              f"{', the file may be truncated' if e.pos >= len(text.rstrip()) else ''})") from None
+
+
+class _naming:
+    """Prefix the messages of FileFormatErrors raised inside with the file's name."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, typ, exc, tb):
+        if isinstance(exc, FileFormatError) and str(self.path) not in str(exc):
+            raise FileFormatError(f"{self.path}: {exc}") from None
+        return False
 
 
 def branches_to_csv(branches: list[Branch]) -> str:
@@ -395,8 +589,15 @@ def branches_to_csv(branches: list[Branch]) -> str:
             if not r["stop_reason"] and r is rows[0]:
                 r["stop_reason"] = "-"
         allrows += rows
-    # identity columns last, whatever the union order
-    header = [c for c in header if c not in META] + META
+    # identity columns last, whatever the union order, then the row counts
+    header = [c for c in header if c not in META] + META + COUNTS
+    k = 0
+    for b in branches:
+        if len(b):
+            allrows[k][COUNTS[0]] = str(len(b))
+            k += len(b)
+    if allrows:
+        allrows[0][COUNTS[1]] = str(sum(1 for b in branches if len(b)))
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(header)
@@ -406,23 +607,34 @@ def branches_to_csv(branches: list[Branch]) -> str:
 
 
 def load_branches(path: str | os.PathLike) -> list[Branch]:
-    """All branches in a file written by :func:`save_branches` or :meth:`Branch.save`."""
+    """All branches in a file written by :func:`save_branches` or :meth:`Branch.save`.
+
+    Raises
+    ------
+    FileFormatError
+        The file is missing or unreadable, not a branch file, truncated or corrupt
+        (the message starts with the file's name).
+    """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise FileFormatError(f"cannot read branch file {path}: {e.strerror or e}") from None
-    if path.suffix.lower() == ".csv":
-        return Branch.from_csv(text)
-    if path.suffix.lower() == ".json":
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as e:
-            raise FileFormatError(f"branch file {path} is not valid JSON ({e.msg} at line {e.lineno})") from None
+    suffix, text = _read(path)
+    with _naming(path):
+        if suffix == ".csv":
+            return Branch.from_csv(text)
+        d = _json(path, text)
         if isinstance(d, dict) and d.get("format") == FORMAT + "s":
-            return [Branch.from_dict(b) for b in d.get("branches", [])]
+            if d.get("version") != VERSION:
+                raise FileFormatError(f"branch file version {d.get('version')!r} is not supported "
+                                      f"(this contin reads version {VERSION})")
+            if not isinstance(d.get("branches"), list):
+                raise FileFormatError("branch file is incomplete or corrupt (branches must be a list)")
+            out = []
+            for k, b in enumerate(d["branches"]):
+                try:
+                    out.append(Branch.from_dict(b))
+                except FileFormatError as e:
+                    raise FileFormatError(f"branch {k + 1} of {len(d['branches'])}: {e}") from None
+            return out
         return [Branch.from_dict(d)]
-    raise FileFormatError(f"unknown branch file type {path.suffix!r} for {path}: use .json or .csv")
 
 
 def save_branches(branches: list[Branch], path: str | os.PathLike) -> None:
@@ -433,15 +645,41 @@ def save_branches(branches: list[Branch], path: str | os.PathLike) -> None:
         text = json.dumps({"format": FORMAT + "s", "version": VERSION,
                            "branches": [b.to_dict() for b in branches]}, indent=1) + "\n"
     elif suffix == ".csv":
+        _csv_writable(branches, path)
         text = branches_to_csv(branches)
     else:
         raise FileFormatError(f"unknown branch file type {path.suffix!r} for {path}: use .json or .csv")
     atomic_write(path, text)
 
 
+def _csv_writable(branches: list[Branch], path: Path) -> None:
+    """A CSV has one row per point: it cannot hold no branch, or a branch without points."""
+    if not branches:
+        raise FileFormatError(f"cannot write {path}: no branches (a CSV cannot hold an empty "
+                              f"list; use .json)")
+    for k, b in enumerate(branches):
+        if not len(b):
+            raise FileFormatError(f"cannot write {path}: branch {k + 1} ({b.object}) has no points "
+                                  f"(a CSV cannot hold it; use .json)")
+
+
 def check_model(branch: Branch, model) -> None:
-    """Refuse to rebuild a branch with a model other than the one that computed it."""
+    """Refuse to rebuild a branch with a model other than the one that computed it.
+
+    Raises
+    ------
+    FileFormatError
+        Another model name or variant (e.g. the other sign convention), other parameters,
+        or no object of the branch's name.
+    """
     if branch.model != model.name or branch.variant != model.variant:
         raise FileFormatError(
             f"branch was computed with model {branch.model} ({branch.variant or 'default'}), "
             f"not {model.name} ({model.variant or 'default'})")
+    if sorted(branch.parameter_names) != sorted(model.parameters):
+        raise FileFormatError(
+            f"branch was computed with parameters {', '.join(branch.parameter_names)}, model "
+            f"{model.name} has {', '.join(model.parameters)}: another version of the model")
+    if branch.object not in model.objects:
+        raise FileFormatError(f"branch is of object {branch.object!r}, which model {model.name} "
+                              f"does not declare (known: {', '.join(model.objects)})")

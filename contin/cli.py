@@ -4,9 +4,10 @@ Commands::
 
     contin branch drillstring --param NAME --from A --to B [--object OBJ|all] [--set NAME=VALUE ...]
                               [--convention printed|physical] [--out FILE.json|FILE.csv]
+                              [--max-step H] [--max-points N]
     contin fold drillstring --param NAME [--from A --to B] [--set ...] [--convention ...] [--json]
     contin fold-curve drillstring --params P1 P2 --from A --to B [--set ...] [--convention ...]
-                                  --out FILE.csv
+                                  --out FILE.csv [--max-step H] [--max-points N]
     contin models
     contin --version
 
@@ -16,16 +17,24 @@ malformed option, unwritable file, command-line syntax); 3 internal error
 (set ``CONTIN_DEBUG=1`` for the traceback); 130 interrupted.  Every error is
 exactly one line on stderr.
 
+Ctrl-C during ``branch`` or ``fold-curve`` writes what was computed so far to
+``--out`` (the branches finished, and the one cut short up to its last point) and
+exits 130 with ``interrupted: wrote N points to FILE``; a further Ctrl-C while that
+file is written is ignored (the file is written atomically in any case).
+
 :func:`main` takes ``argv`` and returns the exit code, so the CLI can be
 driven in-process (tests, scripts).
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -34,6 +43,9 @@ from .errors import (ContinError, ConvergenceError, FileFormatError, ModelError,
                      OptionError, ParameterError)
 
 EXIT_OK, EXIT_NO_SOLUTION, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+#: Most points per branch the command line accepts: the engine keeps the point data of a
+#: whole branch in memory (about 50 kB a point for the drill-string cycle)
+MAX_POINTS = 100_000
 
 
 # ---------------------------------------------------------------------- models by name
@@ -89,6 +101,8 @@ def _parse_sets(items: Sequence[Sequence[str]] | None) -> dict[str, float]:
             value = float(text)
         except ValueError:
             raise UsageError(f"malformed --set {item!r}: {text!r} is not a number") from None
+        if name in out and out[name] != value:
+            raise UsageError(f"--set {name} given twice ({out[name]:g} and {value:g}): give it once")
         out[name] = value
     return out
 
@@ -106,6 +120,14 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
                    help="override a base parameter value (repeatable)")
     p.add_argument("--convention", default=None,
                    help="sign convention of the model (drillstring: printed (default) or physical)")
+
+
+def _add_step_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-step", dest="max_step", type=_number, default=None, metavar="H",
+                   help="largest continuation step, an arclength in scaled unknowns "
+                        "(default 0.25; at least 1e-06)")
+    p.add_argument("--max-points", dest="max_points", type=int, default=None, metavar="N",
+                   help=f"largest number of points per branch (default 2000; 2 to {MAX_POINTS})")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -126,6 +148,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default)")
     p.add_argument("--out", default=None, metavar="FILE",
                    help="write the branches to FILE.json or FILE.csv")
+    _add_step_args(p)
     p.set_defaults(func=cmd_branch)
 
     p = sub.add_parser("fold", help="locate the non-smooth fold in one parameter")
@@ -146,6 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--from", dest="start", type=_number, required=True, metavar="A")
     p.add_argument("--to", dest="stop", type=_number, required=True, metavar="B")
     p.add_argument("--out", required=True, metavar="FILE.csv", help="write the fold curve here")
+    _add_step_args(p)
     p.set_defaults(func=cmd_fold_curve)
 
     p = sub.add_parser("models", help="list the models")
@@ -155,12 +179,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 # ---------------------------------------------------------------------- checks
 def _check_param(model, name: str, *values: float | None):
+    """The parameter ``name``; each value must be in its range and satisfy the model's
+    constraints with the other parameters at their base values (e.g. Tbd > Tbs)."""
     model.index(name)  # ParameterError for an unknown name
     q = model.parameters[name]
     for v in values:
         if v is not None:
             q.check(v)
+            model.validate({name: v})
     return q
+
+
+def _options(args):
+    """Continuation options from ``--max-step`` and ``--max-points`` (defaults otherwise)."""
+    from .options import ContinuationOptions
+    defaults = ContinuationOptions()
+    kw = {}
+    if args.max_step is not None:
+        h = args.max_step
+        if not (math.isfinite(h) and h >= defaults.min_step):
+            raise OptionError(f"--max-step must be a finite number >= {defaults.min_step:g} "
+                              f"(the smallest step), got {_fmt(h)}")
+        kw["max_step"] = h
+    if args.max_points is not None:
+        if not 2 <= args.max_points <= MAX_POINTS:
+            raise OptionError(f"--max-points must be an integer in [2, {MAX_POINTS}], "
+                              f"got {args.max_points}")
+        kw["max_points"] = args.max_points
+    return ContinuationOptions(**kw)
 
 
 def _check_range(name: str, start: float, stop: float) -> None:
@@ -224,6 +270,7 @@ def cmd_branch(args) -> int:
     _check_param(model, args.param, args.start, args.stop)
     _check_range(args.param, args.start, args.stop)
     out = _check_out(args.out) if args.out else None
+    opts = _options(args)
     if args.object == "all":
         names = list(model.objects)
     elif args.object in model.objects:
@@ -234,11 +281,21 @@ def cmd_branch(args) -> int:
     branches, missing = [], {}
     for name in names:
         try:
-            branches.append(continuation.branch(model, name, args.param, args.start, args.stop))
+            b = continuation.branch(model, name, args.param, args.start, args.stop, options=opts)
         except NoSolution as e:
+            if _SIGINT.seen:            # the search was cut short by Ctrl-C
+                return _interrupted_exit(out, branches)
             if len(names) == 1:
                 raise
             missing[name] = str(e)
+            continue
+        except BaseException as e:
+            if not _interrupted(e):
+                raise
+            return _interrupted_exit(out, branches)
+        branches.append(b)
+        if b.interrupted or _SIGINT.seen:
+            return _interrupted_exit(out, branches)
     if not branches:
         raise NoSolution(f"no object of model {model.name} exists for {args.param} in "
                          f"[{args.start:g}, {args.stop:g}]: "
@@ -312,9 +369,24 @@ def cmd_fold_curve(args) -> int:
         raise UsageError(f"--params needs two different parameters, got {p1} twice")
     _check_range(p1, args.start, args.stop)
     out = _check_out(args.out)
+    opts = _options(args)
     bounds = (min(args.start, args.stop), max(args.start, args.stop))
-    fold = continuation.locate_fold(model, p2)
-    curve = continuation.fold_curve(model, fold, p1, bounds=bounds)
+    try:
+        fold = continuation.locate_fold(model, p2)
+    except NoSolution:
+        if _SIGINT.seen:                # the search was cut short by Ctrl-C: nothing to write
+            raise KeyboardInterrupt from None
+        raise
+    if _SIGINT.seen:
+        raise KeyboardInterrupt
+    try:
+        curve = continuation.fold_curve(model, fold, p1, bounds=bounds, options=opts)
+    except NoSolution:
+        if _SIGINT.seen:
+            raise KeyboardInterrupt from None
+        raise
+    if curve.interrupted or _SIGINT.seen:
+        return _interrupted_exit(out, [curve], single=True)
     _write(out, curve.save)
     a, b = curve.values(p1), curve.values(p2)
     print(f"fold curve of {fold.object} in ({p1}, {p2}) (model {model.name}, convention "
@@ -333,6 +405,23 @@ def cmd_fold_curve(args) -> int:
     return EXIT_OK
 
 
+def _interrupted_exit(out: Path | None, branches: list, single: bool = False) -> int:
+    """Ctrl-C: write what was computed to ``out`` (if given) as the command would have
+    (``single``: one branch with ``Branch.save``, else ``save_branches``), one line on
+    stderr, exit 130."""
+    from .branch import save_branches
+    kept = [b for b in branches if len(b)]
+    if out is None or not kept:
+        return _fail("interrupted", EXIT_INTERRUPTED)
+    with _SIGINT.deferred():            # a second Ctrl-C must not cut this write short
+        if single:
+            _write(out, kept[0].save)
+        else:
+            _write(out, lambda p: save_branches(kept, p))
+    n = sum(len(b) for b in kept)
+    return _fail(f"interrupted: wrote {n} point{'s' if n != 1 else ''} to {out}", EXIT_INTERRUPTED)
+
+
 def cmd_models(args) -> int:
     for name in MODELS:
         model = make_model(name, None, {})
@@ -344,6 +433,51 @@ def cmd_models(args) -> int:
 
 
 # ---------------------------------------------------------------------- entry point
+class _SigintGuard:
+    """Records Ctrl-C (so that a computation that ends early because of it, or a
+    KeyboardInterrupt swallowed inside a CasADi call, is still seen as interrupted),
+    and defers it while a result file is written."""
+
+    def __init__(self) -> None:
+        self.seen = False
+        self._defer = False
+
+    def handler(self, signum, frame):
+        self.seen = True
+        if not self._defer:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def deferred(self):
+        self._defer = True
+        try:
+            yield
+        finally:
+            self._defer = False
+
+    @contextlib.contextmanager
+    def installed(self):
+        """Handle SIGINT for the duration of one :func:`main` call (main thread only, and
+        only where Python's default handler is in place)."""
+        self.seen = False
+        self._defer = False
+        old = None
+        if threading.current_thread() is threading.main_thread():
+            try:
+                if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+                    old = signal.signal(signal.SIGINT, self.handler)
+            except (ValueError, OSError):   # pragma: no cover - no signals here
+                old = None
+        try:
+            yield self
+        finally:
+            if old is not None:
+                signal.signal(signal.SIGINT, old)
+
+
+_SIGINT = _SigintGuard()
+
+
 def _fail(message: str, code: int) -> int:
     line = " ".join(str(message).split())  # exactly one line
     print(line, file=sys.stderr)
@@ -353,6 +487,11 @@ def _fail(message: str, code: int) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI on ``argv`` (default ``sys.argv[1:]``); return the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    with _SIGINT.installed():
+        return _main(argv)
+
+
+def _main(argv: list[str]) -> int:
     try:
         try:
             args = build_parser().parse_args(argv)
@@ -364,6 +503,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _ArgumentError as e:
         return _fail(f"{e}", EXIT_BAD_INPUT)
     except (NoSolution, ConvergenceError) as e:
+        if _SIGINT.seen:                # no solution because Ctrl-C cut the search short
+            return _fail("interrupted", EXIT_INTERRUPTED)
         return _fail(f"contin: {e}", EXIT_NO_SOLUTION)
     except (ParameterError, OptionError, FileFormatError, ModelError, ContinError) as e:
         return _fail(f"contin: {e}", EXIT_BAD_INPUT)

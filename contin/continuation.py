@@ -83,7 +83,8 @@ def _bounds(model: HybridModel, name: str, start: float, stop: float) -> tuple[f
 
 def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
            opts: ContinuationOptions, pinned: Sequence[int] = (),
-           u0: np.ndarray | None = None) -> tuple[System, np.ndarray]:
+           u0: np.ndarray | None = None,
+           spans: Mapping[str, float] | None = None) -> tuple[System, np.ndarray]:
     """The object at ``values`` by Newton's method from its guess (or ``u0``), with the
     integration refined until every segment is resolved.
 
@@ -92,7 +93,7 @@ def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
     where = ", ".join(f"{n}={values[n]:.10g}" for n in free)
     u = prob.guess(values) if u0 is None else np.asarray(u0, float)
     while True:
-        system = System(prob, values, free, pinned)
+        system = System(prob, values, free, pinned, spans)
         try:
             y0, _ = pal.solve_at(system, system.pack(u), opts)
         except ConvergenceError as e:
@@ -122,7 +123,8 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
             break
         prob = problem(system.model, system.problem.obj_name, finer)
         last = tr.Y[-2]
-        new = System(prob, system.model.pdict(system.params(last)), system.free, system.pinned)
+        new = System(prob, system.model.pdict(system.params(last)), system.free, system.pinned,
+                     system.spans)
         try:
             y1, _ = pal.solve_at(new, last, opts)
         except ConvergenceError:
@@ -138,6 +140,18 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
         tr.stop_reason += (f" (the orbit approaches an equilibrium, or needs more than "
                            f"IntegrationOptions.max_steps={system.problem.opts.max_steps} steps)")
     return system, tr
+
+
+def _join(back: pal.Trace, ahead: pal.Trace) -> pal.Trace:
+    """One trace from two traced from the same point in opposite directions:
+    ``back`` reversed, then ``ahead``."""
+    n = len(back.Y)
+    events = [dataclasses.replace(e, index=n - 1 - e.index) for e in back.events] + \
+             [dataclasses.replace(e, index=e.index + n - 1) for e in ahead.events]
+    return pal.Trace(back.Y[::-1] + ahead.Y[1:],
+                     back.newton_iterations[::-1] + ahead.newton_iterations[1:],
+                     sorted(events, key=lambda e: e.index),
+                     f"low end: {back.stop_reason}; high end: {ahead.stop_reason}")
 
 
 def _make_branch(system: System, tr: pal.Trace) -> Branch:
@@ -229,17 +243,17 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
         raise OptionError(f"branch: start and stop of {param} are equal ({start:g})")
     prob = problem(model, obj, integration)
     # the object at start; else at stop (traced back); else at the first of a few values
-    # in between where it exists (traced towards stop)
+    # in between where it exists (traced both ways)
     if start > 0 and stop > 0 and max(start, stop) / min(start, stop) > 10:
         between = np.geomspace(start, stop, SCAN + 2)[1:-1]
     else:
         between = np.linspace(start, stop, SCAN + 2)[1:-1]
     seeds = [(start, stop), (stop, start)] + [(float(v), stop) for v in between]
     first: NoSolution | None = None
-    for seed, towards in seeds:
+    for k, (seed, towards) in enumerate(seeds):
         try:
             values = model.validate({param: seed})
-            system, y0 = _start(prob, values, [param], options)
+            system, y0 = _start(prob, values, [param], options, spans={param: hi - lo})
         except (NoSolution, ParameterError) as e:
             first = first or (e if isinstance(e, NoSolution) else None)
             continue
@@ -247,8 +261,15 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
         break
     else:
         raise first or NoSolution(f"no {obj} between {param}={start:g} and {stop:g}")
-    system, tr = _run(system, y0, direction, [(lo, hi)], options)
-    return _make_branch(system, tr)
+    ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options)
+    if k < 2:
+        return _make_branch(ahead_system, ahead)
+    back_system, back = _run(system, y0, -direction, [(lo, hi)], options)
+    finest = max(ahead_system, back_system, key=lambda s: s.problem.opts.steps)
+    tr = _join(back, ahead)
+    tr.stop_reason = (f"towards {param}={start:g}: {back.stop_reason}; "
+                      f"towards {param}={stop:g}: {ahead.stop_reason}")
+    return _make_branch(finest, tr)
 
 
 def follow(model: HybridModel, param: str, start: float | None = None, stop: float | None = None,
@@ -362,7 +383,7 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
     lo, hi = _interval(model, param, bounds, "fold_curve")
     try:
         system, y0 = _start(prob, values, [param, second], options,
-                            pinned=[names.index(fold.monitor)], u0=fold.u)
+                            pinned=[names.index(fold.monitor)], u0=fold.u, spans={param: hi - lo})
     except NoSolution as e:
         raise NoSolution(f"fold_curve: could not refine the {fold.label} at {second}="
                          f"{fold.value:.10g} ({e})") from None
@@ -378,17 +399,7 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
         final, tr = _run(system, y0, float(d), limits, options)
         parts.append(tr)
         finest = final if final.problem.opts.steps > finest.problem.opts.steps else finest
-    if len(parts) == 2:
-        down, up = parts
-        n_down = len(down.Y)
-        Y = down.Y[::-1] + up.Y[1:]
-        its = down.newton_iterations[::-1] + up.newton_iterations[1:]
-        events = [dataclasses.replace(e, index=n_down - 1 - e.index) for e in down.events] + \
-                 [dataclasses.replace(e, index=e.index + n_down - 1) for e in up.events]
-        reason = f"low end: {down.stop_reason}; high end: {up.stop_reason}"
-        tr = pal.Trace(Y, its, sorted(events, key=lambda e: e.index), reason)
-    else:
-        tr = parts[0]
+    tr = _join(*parts) if len(parts) == 2 else parts[0]
     # keep [lo, hi] only (the trace may have started outside it)
     k = system.n_u
     keep = [i for i, y in enumerate(tr.Y) if lo - 1e-12 * max(1, abs(lo)) <= y[k] <= hi + 1e-12 * max(1, abs(hi))]

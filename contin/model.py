@@ -81,6 +81,10 @@ class Parameter:
         return True
 
     def check(self, value: float) -> float:
+        # a string ("374") or a bool (True) is a mistake even where float() would accept it
+        if isinstance(value, (str, bytes, bool, np.bool_)):
+            raise ParameterError(
+                f"parameter {self.name} must be a number, got {value!r}")
         try:
             v = float(value)
         except (TypeError, ValueError):
@@ -205,6 +209,13 @@ class HybridModel:
         names = [q.name for q in parameters]
         if len(set(names)) != len(names):
             raise ModelError(f"model {name}: parameter names must be unique, got {names}")
+        for q in parameters:
+            if not q.low <= q.high:
+                raise ModelError(f"model {name}: parameter {q.name} has an empty range "
+                                 f"{q.range_text()}")
+            if not q.contains(q.default):
+                raise ModelError(f"model {name}: default of parameter {q.name} = {q.default!r} "
+                                 f"is outside its allowed range {q.range_text()}")
         self.name = name
         self.variant = variant
         self.state_names = tuple(states)
@@ -282,6 +293,9 @@ class HybridModel:
         ParameterError
             Unknown name, non-finite value, value out of range, or a violated constraint.
         """
+        if not isinstance(values, Mapping):
+            raise ParameterError(f"parameter values of model {self.name} must be a mapping "
+                                 f"name -> value, got {type(values).__name__}")
         out = dict(self.values)
         for k, v in values.items():
             if k not in self.parameters:

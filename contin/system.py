@@ -30,10 +30,13 @@ class System:
         Names of the free parameters, primary (continuation) parameter first.
     pinned : sequence of int
         Indices of problem monitors added as equations ``M_k = 0``.
+    spans : mapping, optional
+        Width of the interval each free parameter is followed over; a parameter's
+        arclength scale is the largest of 1, its start value and a tenth of its span.
     """
 
     def __init__(self, problem: Problem, values: Mapping[str, float], free: Sequence[str],
-                 pinned: Sequence[int] = ()) -> None:
+                 pinned: Sequence[int] = (), spans: Mapping[str, float] | None = None) -> None:
         self.problem = problem
         self.model: HybridModel = problem.model
         self.free = list(free)
@@ -46,9 +49,10 @@ class System:
         self.n_eq = self.n_u + len(self.pinned)
         if self.n_eq + 1 != self.dim and self.n_eq != self.dim:
             raise ValueError(f"system has {self.n_eq} equations for {self.dim} unknowns")
+        self.spans = dict(spans or {})
         self.scale = np.ones(self.dim)
-        for j, i in enumerate(self.free_idx):
-            self.scale[self.n_u + j] = max(1.0, abs(self.p[i]))
+        for j, (name, i) in enumerate(zip(self.free, self.free_idx)):
+            self.scale[self.n_u + j] = max(1.0, abs(self.p[i]), abs(self.spans.get(name, 0.0)) / 10)
         self.evaluations = 0
         self._kernel = compiled.Evaluator(problem.kernel(tuple(self.free_idx), tuple(self.pinned)))
         self._n_active = len(self.active)
