@@ -1,0 +1,93 @@
+"""A small disk cache for the figures' computations.
+
+Every expensive result (branches, fold curves, orbits, basin maps) is a plain
+picklable value computed by a function of :mod:`figures.data`.  Its key hashes
+the function's name and arguments together with the source of ``contin/``,
+``models/`` and ``figures/data.py``, so any change of the engine, the model or
+the computations misses the cache instead of reusing stale numbers.
+
+Location: ``--cache DIR``, else ``$CONTIN_FIGURES_CACHE``, else
+``$XDG_CACHE_HOME/contin-figures`` (``~/.cache/contin-figures``).
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import pickle
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+_SOURCES = None
+_STATE = {"dir": None, "enabled": True, "hits": 0, "misses": 0}
+
+
+def default_dir() -> Path:
+    d = os.environ.get("CONTIN_FIGURES_CACHE")
+    if d:
+        return Path(d)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "contin-figures"
+
+
+def configure(directory: str | os.PathLike | None = None, enabled: bool = True) -> None:
+    _STATE["dir"] = Path(directory) if directory else default_dir()
+    _STATE["enabled"] = enabled
+
+
+def settings() -> tuple[Path, bool]:
+    if _STATE["dir"] is None:
+        configure()
+    return _STATE["dir"], _STATE["enabled"]
+
+
+def source_hash() -> str:
+    """Hash of the engine, the model and the figures' computations."""
+    global _SOURCES
+    if _SOURCES is None:
+        h = hashlib.sha256()
+        files = sorted((ROOT / "contin").rglob("*.py")) + sorted((ROOT / "models").rglob("*.py"))
+        files.append(ROOT / "figures" / "data.py")
+        for f in files:
+            if f.name == "cli.py":
+                continue
+            h.update(str(f.relative_to(ROOT)).encode())
+            h.update(f.read_bytes())
+        _SOURCES = h.hexdigest()[:16]
+    return _SOURCES
+
+
+def cached(fn):
+    """Memoise ``fn`` on disk, keyed by its name, its arguments and :func:`source_hash`."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        directory, enabled = settings()
+        if not enabled:
+            return fn(*args, **kwargs)
+        text = repr((fn.__name__, args, sorted(kwargs.items()), source_hash()))
+        key = hashlib.sha256(text.encode()).hexdigest()[:24]
+        path = directory / f"{fn.__name__}-{key}.pkl"
+        try:
+            with open(path, "rb") as fh:
+                value = pickle.load(fh)
+            _STATE["hits"] += 1
+            return value
+        except (OSError, pickle.PickleError, EOFError, AttributeError, ValueError):
+            pass
+        value = fn(*args, **kwargs)
+        _STATE["misses"] += 1
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
+            with os.fdopen(fd, "wb") as fh:
+                pickle.dump(value, fh, protocol=pickle.HIGHEST_PROTOCOL)
+            os.replace(tmp, path)
+        except OSError:
+            pass          # a read-only cache must not stop the figures
+        return value
+    return wrapper
+
+
+def stats() -> dict[str, int]:
+    return {"hits": _STATE["hits"], "misses": _STATE["misses"]}
