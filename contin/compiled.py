@@ -51,14 +51,15 @@ def cache_dir() -> Path:
 
 
 def source_hash() -> str:
-    """Hash of contin's own Python source (any engine change invalidates the cache)."""
+    """Hash of the source that shapes compiled functions (flow maps, problems, this
+    module) and CasADi's version: a change there invalidates the cache."""
     global _SOURCE_HASH
     if _SOURCE_HASH is None:
         h = hashlib.sha256(ca.__version__.encode())
         root = Path(__file__).parent
-        for f in sorted(root.rglob("*.py")):
-            if f.name in ("cli.py", "__main__.py"):
-                continue          # the front ends do not shape any compiled function
+        files = [root / "flow.py", root / "model.py", root / "compiled.py"] + \
+            sorted((root / "problems").glob("*.py"))
+        for f in files:
             h.update(f.name.encode())
             h.update(f.read_bytes())
         _SOURCE_HASH = h.hexdigest()[:16]

@@ -217,6 +217,13 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
 def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
            stop: float | None = None, options: ContinuationOptions | None = None,
            integration: IntegrationOptions | None = None) -> Branch:
+    return _branch(model, obj, param, start, stop, options, integration)
+
+
+def _branch(model: HybridModel, obj: str, param: str, start: float | None = None,
+            stop: float | None = None, options: ContinuationOptions | None = None,
+            integration: IntegrationOptions | None = None,
+            until: str | None = None) -> Branch:
     """Follow object ``obj`` in parameter ``param`` from ``start`` towards ``stop``.
 
     The other parameters keep the model's base values.  Where the object
@@ -248,7 +255,8 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
         between = np.geomspace(start, stop, SCAN + 2)[1:-1]
     else:
         between = np.linspace(start, stop, SCAN + 2)[1:-1]
-    seeds = [(start, stop), (stop, start)] + [(float(v), stop) for v in between]
+    near = [start + f * (stop - start) for f in (1e-3, 1e-2)]     # just off start first
+    seeds = [(start, stop), (stop, start)] + [(float(v), stop) for v in [*near, *between]]
     first: NoSolution | None = None
     for k, (seed, towards) in enumerate(seeds):
         try:
@@ -261,10 +269,13 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
         break
     else:
         raise first or NoSolution(f"no {obj} between {param}={start:g} and {stop:g}")
-    ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options)
     if k < 2:
-        return _make_branch(ahead_system, ahead)
+        return _make_branch(*_run(system, y0, direction, [(lo, hi)], options))
     back_system, back = _run(system, y0, -direction, [(lo, hi)], options)
+    if until and any(e.label == until for e in back.events):
+        # the caller wants the special point `until`: found between start and the seed
+        return _make_branch(back_system, _join(back, pal.Trace([y0], [0], [], "not traced")))
+    ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options)
     finest = max(ahead_system, back_system, key=lambda s: s.problem.opts.steps)
     tr = _join(back, ahead)
     tr.stop_reason = (f"towards {param}={start:g}: {back.stop_reason}; "
@@ -300,6 +311,8 @@ def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | No
                 integration: IntegrationOptions | None = None) -> SpecialPoint:
     """The first special point ``label`` met when following ``obj`` from the base value of
     ``param``, upwards then downwards, within ``bounds`` (default: the allowed range).
+    Where the object does not exist at the base value, the one nearest to it (the object
+    is sought just off the base value first).
 
     ``obj`` defaults to the model's first cycle object.
 
@@ -318,21 +331,26 @@ def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | No
     base = model.values[param]
     lo, hi = _interval(model, param, bounds, "locate_fold")
     reasons = []
+    found: list[SpecialPoint] = []
+    start = min(max(base, lo), hi)
     for stop in (hi, lo):
-        if stop == base:
-            continue
-        start = min(max(base, lo), hi)
-        if start == stop:
+        if stop == start:
             continue
         try:
-            b = branch(model, obj, param, start, stop, options, integration)
+            b = _branch(model, obj, param, start, stop, options, integration, until=label)
         except NoSolution as e:
             reasons.append(str(e))
             continue
         sp = b.special_points(label)
         if sp:
-            return sp[0]
-        reasons.append(f"towards {param}={stop:g}: {b.stop_reason}")
+            nearest = min(sp, key=lambda s: abs(s.value - start))
+            if b.values()[0] == start:      # the object exists at the base: first met upwards
+                return nearest
+            found.append(nearest)
+        else:
+            reasons.append(f"towards {param}={stop:g}: {b.stop_reason}")
+    if found:
+        return min(found, key=lambda s: abs(s.value - start))
     raise NoSolution(f"no {label} of {obj} in {param} within [{lo:g}, {hi:g}]: " + "; ".join(reasons))
 
 

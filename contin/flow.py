@@ -71,8 +71,8 @@ class IntegrationOptions:
             object.__setattr__(self, name, seq)
 
     def key(self) -> str:
-        return f"gbs{self.steps}x{'-'.join(map(str, self.sequence))}" \
-               f"/d{self.dense_steps}x{'-'.join(map(str, self.dense_sequence))}/r{self.resolution!r}"
+        """Identity of the options: every field (a cached problem is reused only for equal keys)."""
+        return repr(dataclasses.astuple(self))
 
     def refined(self) -> "IntegrationOptions | None":
         """Twice the steps (and dense samples), or None beyond ``max_steps``."""

@@ -47,14 +47,12 @@ def classify(curve: Branch, a, b) -> np.ndarray:
                          "from a fold located on a one-parameter branch)")
     a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
     out = np.full(a.shape, UNKNOWN, int)
-    cache: dict[float, np.ndarray] = {}
-    for idx in np.ndindex(a.shape):
-        ai = float(a[idx])
-        if ai not in cache:
-            cache[ai] = crossings(curve, ai)
-        c = cache[ai]
+    for ai in np.unique(a):
+        c = crossings(curve, float(ai))
         if c.size == 0:
             continue
-        n = np.count_nonzero(c < b[idx]) if side > 0 else np.count_nonzero(c > b[idx])
-        out[idx] = INSIDE if n % 2 == 1 else OUTSIDE
+        sel = a == ai
+        below = np.searchsorted(c, b[sel], side="left")      # crossings below each b
+        n = below if side > 0 else c.size - np.searchsorted(c, b[sel], side="right")
+        out[sel] = np.where(n % 2 == 1, INSIDE, OUTSIDE)
     return out

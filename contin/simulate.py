@@ -42,14 +42,16 @@ def _fns(model: HybridModel, mode: str):
         reset = ev(tr.reset) if tr is not None else None
         guards = {name: (ev(s.guard), ev(ca.jtimes(s.guard, x, field)))
                   for name, s in model.surfaces.items()}
-        cache[mode] = (ev(field), tr, reset, guards)
+        rate = ev(ca.norm_fro(ca.jacobian(field, x)))
+        cache[mode] = (ev(field), tr, reset, guards, rate)
     return cache[mode]
 
 
 def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, float],
             t_max: float, backward: bool = False, surface: str | None = None,
             rtol: float = 1e-11, atol: float = 1e-11, t0: float = 0.0,
-            direction: int | None = None, settle: float = 0.0) -> Segment:
+            direction: int | None = None, settle: float = 0.0,
+            periods: float = 0.0) -> Segment:
     """Integrate ``mode`` from ``x0`` until its exit surface (or ``surface``) is crossed.
 
     The crossing direction is the surface's declared one, in forward time
@@ -59,8 +61,14 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
     is coming to rest at an equilibrium).  Returns the segment; ``ended_on`` is None
     when ``t_max`` (s) passed without a crossing.
     """
-    f, tr, _, guards = _fns(model, mode)
+    f, tr, _, guards, rate = _fns(model, mode)
     pv = model.pvec(values)
+    if periods:
+        # no more than `periods` natural periods 2 pi / |f_x|: an orbit still on its way
+        # after that many oscillations is taken as never arriving
+        r = float(rate(np.asarray(x0, float), pv)[0])
+        if r > 0:
+            t_max = min(t_max, periods * 2 * np.pi / r)
     if surface is None:
         surface = tr.surface if tr is not None else None
     sgn = -1.0 if backward else 1.0
@@ -82,6 +90,12 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
         turn.terminal = False
         turn.direction = -d_eff
         events += [ev, turn]
+    # an orbit that runs off to infinity never reaches the surface either
+    big = 1e8 * (1.0 + float(np.max(np.abs(x0))))
+    escape = lambda t, y: float(np.max(np.abs(y))) - big
+    escape.terminal = True
+    escape.direction = 1
+    events.append(escape)
     if settle:
         # an orbit that comes to rest at an equilibrium never reaches the surface: stop there
         scale = 1.0 + float(np.max(np.abs(rhs(0.0, np.asarray(x0, float)))))
@@ -97,8 +111,7 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
     hit = surface is not None and len(sol.t_events[0]) > 0
     t_hit = sol.t_events[0][0] if hit else np.inf
     if surface is not None:
-        thr = 1e-9 * (1.0 + max(abs(float(g(x[:, j], pv))) for j in range(0, x.shape[1],
-                                                                           max(1, x.shape[1] // 8))))
+        thr = 1e-9 * (1.0 + abs(float(g(x[:, 0], pv))))
         for te, ye in zip(sol.t_events[1], sol.y_events[1]):
             if te >= t_hit:
                 break
@@ -122,6 +135,8 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
 T_MAX = 1e3
 #: Tolerance of the simulations that make initial guesses (Newton's method refines them).
 GUESS_TOL = 1e-9
+#: Natural periods a guess simulation may take to reach its surface.
+GUESS_PERIODS = 300.0
 
 
 def _where(model: HybridModel, values: Mapping[str, float]) -> str:
@@ -147,7 +162,7 @@ def cycle_guess(model: HybridModel, modes: Sequence[str], x: np.ndarray,
         start = x.copy()
         for mode in modes:
             seg = segment(model, mode, x, values, t_max, rtol=GUESS_TOL, atol=GUESS_TOL,
-                          settle=1e-4)
+                          settle=1e-4, periods=GUESS_PERIODS)
             if seg.ended_on is None:
                 raise NoSolution(f"no {name} cycle at {_where(model, values)}: mode {mode} started at "
                                  f"{np.array2string(x, precision=6)} never reaches its exit surface")
@@ -165,7 +180,8 @@ def grazing_guess(model: HybridModel, decl: GrazingObject, xg: np.ndarray,
     # backward in time the orbit returns to where it left `start`: the guard changes
     # as in the surface's declared (entering) direction
     seg = segment(model, decl.mode, xg, values, T_MAX, backward=True, rtol=GUESS_TOL,
-                  atol=GUESS_TOL, surface=decl.start, direction=model.surfaces[decl.start].direction)
+                  atol=GUESS_TOL, surface=decl.start, direction=model.surfaces[decl.start].direction,
+                  periods=GUESS_PERIODS)
     if seg.ended_on is None:
         raise NoSolution(f"no {decl.name} orbit at {_where(model, values)}: the orbit through the "
                          f"tangency point never left surface {decl.start}")
@@ -186,7 +202,7 @@ def hybrid(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, f
         t = seg.t[-1]
         if seg.ended_on is None or t >= t_end:
             break
-        _, tr, reset, _ = _fns(model, mode)
+        _, tr, reset, _, _ = _fns(model, mode)
         x = reset(seg.x[:, -1], pv)
         mode = tr.target
     return out
