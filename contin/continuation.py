@@ -142,6 +142,10 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
     return system, tr
 
 
+def _was_interrupted(tr: pal.Trace) -> bool:
+    return tr.stop_reason.startswith("interrupted")
+
+
 def _join(back: pal.Trace, ahead: pal.Trace) -> pal.Trace:
     """One trace from two traced from the same point in opposite directions:
     ``back`` reversed, then ``ahead``."""
@@ -272,9 +276,11 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
     if k < 2:
         return _make_branch(*_run(system, y0, direction, [(lo, hi)], options))
     back_system, back = _run(system, y0, -direction, [(lo, hi)], options)
-    if until and any(e.label == until for e in back.events):
-        # the caller wants the special point `until`: found between start and the seed
-        return _make_branch(back_system, _join(back, pal.Trace([y0], [0], [], "not traced")))
+    if _was_interrupted(back) or (until and any(e.label == until for e in back.events)):
+        # Ctrl-C, or the caller wants the special point `until`, found between start and seed
+        tr = _join(back, pal.Trace([y0], [0], [], "not traced"))
+        tr.stop_reason = f"towards {param}={start:g}: {back.stop_reason}; towards {param}={stop:g}: not traced"
+        return _make_branch(back_system, tr)
     ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options)
     finest = max(ahead_system, back_system, key=lambda s: s.problem.opts.steps)
     tr = _join(back, ahead)
@@ -301,7 +307,7 @@ def follow(model: HybridModel, param: str, start: float | None = None, stop: flo
                 raise
             continue
         if out[name].interrupted:
-            break
+            break                      # Ctrl-C: return what was computed
     return out
 
 
@@ -341,6 +347,8 @@ def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | No
         except NoSolution as e:
             reasons.append(str(e))
             continue
+        if b.interrupted:
+            raise KeyboardInterrupt(b.stop_reason)
         sp = b.special_points(label)
         if sp:
             nearest = min(sp, key=lambda s: abs(s.value - start))
@@ -417,6 +425,10 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
         final, tr = _run(system, y0, float(d), limits, options)
         parts.append(tr)
         finest = final if final.problem.opts.steps > finest.problem.opts.steps else finest
+        if _was_interrupted(tr):
+            break                      # Ctrl-C: keep what was traced, do not start the other way
+    if len(parts) == 1 and len(dirs) == 2:
+        parts.append(pal.Trace([y0], [0], [], "not traced (interrupted)"))
     tr = _join(*parts) if len(parts) == 2 else parts[0]
     # keep [lo, hi] only (the trace may have started outside it)
     k = system.n_u
