@@ -131,9 +131,7 @@ def fold_curve(conv: str, fold_param: str, curve_param: str, bounds: tuple,
     in ``curve_param`` over ``bounds``."""
     t0 = time.perf_counter()
     m = model(conv, **values)
-    # Work-around: IntegrationOptions.key() ignores max_steps, so a problem built earlier in
-    # this process with the default options would be reused and the larger max_steps ignored;
-    # a different dense_steps (more plotting samples, harmless) gives the options their own key.
+    # long slip arcs towards small J1: allow more refinement, and more plotting samples
     integ = IntegrationOptions(max_steps=max_steps, dense_steps=80) if max_steps else None
     sp = continuation.locate_fold(m, fold_param, integration=integ)
     curve = continuation.fold_curve(m, sp, curve_param, bounds=bounds, options=options(quick),

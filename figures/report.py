@@ -536,13 +536,10 @@ def write_report(ctx: Context, path: Path) -> str:
     w("- Branches are followed from the parameter's base value outwards (two pieces): started at a value "
       "where a segment is under-resolved, `continuation.branch` began further in (the unstable branch in k1 "
       "from k1 = 100 began at k1 = 135.1).")
-    w("- A branch the engine seeded at an intermediate value is traced towards its start as well "
-      "(`branch()` traces it towards `stop` only).")
     w("- Points of `unstable` branches whose lift-off torque is outside [Tbd, Tbs] are dropped (virtual "
       "grazing orbits).")
-    w("- Fig. 6 passes `IntegrationOptions(max_steps=192, dense_steps=80)`: `IntegrationOptions.key()` does "
-      "not include `max_steps`, so with the default `dense_steps` a problem built earlier in the process "
-      "with the default `max_steps` would be reused.")
+    w("- Fig. 6 passes `IntegrationOptions(max_steps=192, dense_steps=80)`, so that the slip arcs, which "
+      "grow long towards small J1, stay resolved further along the curve.")
     w("- Phase portraits do not ask for cycles beyond the fold located in the same parameter (a failed search "
       "costs seconds of simulation).\n")
     w(f"*Numbers for this report computed in {N['elapsed']:.1f} s (cached results reused where present).*\n")
