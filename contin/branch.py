@@ -14,6 +14,7 @@ import io
 import json
 import math
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -220,8 +221,9 @@ class Branch:
     @property
     def interrupted(self) -> bool:
         """True if Ctrl-C ended the branch (it holds what was computed until then)."""
-        r = self.stop_reason
-        return r.startswith(("interrupted", "low end: interrupted")) or "; high end: interrupted" in r
+        # "interrupted at ...", or one part of a joined reason ("low end: interrupted at ...;
+        # high end: ...", "towards a=1: ...; towards a=2: interrupted at ...")
+        return bool(re.search(r"(?:^|; )(?:[^;:]*: )?interrupted\b", self.stop_reason))
 
     def values(self, name: str | None = None) -> np.ndarray:
         """Values of parameter ``name`` (default: the primary free parameter) at every point."""

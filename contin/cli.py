@@ -19,8 +19,9 @@ exactly one line on stderr.
 
 Ctrl-C during ``branch`` or ``fold-curve`` writes what was computed so far to
 ``--out`` (the branches finished, and the one cut short up to its last point) and
-exits 130 with ``interrupted: wrote N points to FILE``; a further Ctrl-C while that
-file is written is ignored (the file is written atomically in any case).
+exits 130 with ``interrupted: wrote N points to FILE``.  A second Ctrl-C is ignored
+(the partial result is being prepared), a third aborts without writing; the file is
+written atomically in any case.
 
 :func:`main` takes ``argv`` and returns the exit code, so the CLI can be
 driven in-process (tests, scripts).
@@ -32,6 +33,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import signal
 import sys
 import threading
@@ -83,8 +85,17 @@ def make_model(name: str, convention: str | None, sets: dict[str, float]):
 
 
 # ---------------------------------------------------------------------- argument parsing
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$|^-(inf|infinity|nan)$",
+                              re.IGNORECASE)
+
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line on stderr (exit 2)."""
+    """An ArgumentParser whose errors are one line on stderr (exit 2), and which takes
+    ``-1e3``, ``-inf`` or ``-nan`` for values (argparse alone only knows ``-1`` and
+    ``-1.5``; anything else starting with ``-`` looks like an option to it)."""
+
+    def __init__(self, *a, **k) -> None:
+        super().__init__(*a, **k)
+        self._negative_number_matcher = _NEGATIVE_NUMBER
 
     def error(self, message: str):  # noqa: D401 - argparse API
         raise _ArgumentError(f"{self.prog}: {message}")
@@ -300,6 +311,9 @@ def cmd_branch(args) -> int:
         raise NoSolution(f"no object of model {model.name} exists for {args.param} in "
                          f"[{args.start:g}, {args.stop:g}]: "
                          + "; ".join(f"{k}: {v}" for k, v in missing.items()))
+    if out is not None:                 # first, so that a Ctrl-C while printing loses nothing
+        with _SIGINT.deferred():
+            _write(out, lambda p: save_branches(branches, p))
     rows = []
     for b in branches:
         obs = _observable(b)
@@ -323,7 +337,6 @@ def cmd_branch(args) -> int:
     for name, why in missing.items():
         print(f"  {name}: not found ({why})")
     if out is not None:
-        _write(out, lambda p: save_branches(branches, p))
         print(f"wrote {len(branches)} branch{'es' if len(branches) != 1 else ''} to {out}")
     return EXIT_OK
 
@@ -340,6 +353,8 @@ def cmd_fold(args) -> int:
         _check_range(args.param, args.start, args.stop)
         bounds = (min(args.start, args.stop), max(args.start, args.stop))
     fold = continuation.locate_fold(model, args.param, bounds=bounds)
+    if _SIGINT.seen:        # Ctrl-C ended a search direction early: the result may be another
+        raise KeyboardInterrupt
     if args.json:
         print(json.dumps({
             "model": model.name, "convention": model.variant, "param": args.param,
@@ -387,7 +402,8 @@ def cmd_fold_curve(args) -> int:
         raise
     if curve.interrupted or _SIGINT.seen:
         return _interrupted_exit(out, [curve], single=True)
-    _write(out, curve.save)
+    with _SIGINT.deferred():
+        _write(out, curve.save)
     a, b = curve.values(p1), curve.values(p2)
     print(f"fold curve of {fold.object} in ({p1}, {p2}) (model {model.name}, convention "
           f"{model.variant}), from the fold {p2}={_fmt(fold.parameters[p2])} at "
@@ -434,17 +450,27 @@ def cmd_models(args) -> int:
 
 # ---------------------------------------------------------------------- entry point
 class _SigintGuard:
-    """Records Ctrl-C (so that a computation that ends early because of it, or a
-    KeyboardInterrupt swallowed inside a CasADi call, is still seen as interrupted),
-    and defers it while a result file is written."""
+    """Ctrl-C policy of the command line.
+
+    The first Ctrl-C raises KeyboardInterrupt (the engine then ends the branch with what
+    it has, which is written); a second one is only recorded, so that pressing twice does
+    not lose the partial result while it is prepared; a third one raises again (e.g. when
+    CasADi swallowed the first).  While a result file is written none raises.  ``seen``
+    tells a computation that ended early, or a KeyboardInterrupt lost inside a CasADi
+    call, from a normal end.
+    """
 
     def __init__(self) -> None:
-        self.seen = False
+        self.count = 0
         self._defer = False
 
+    @property
+    def seen(self) -> bool:
+        return self.count > 0
+
     def handler(self, signum, frame):
-        self.seen = True
-        if not self._defer:
+        self.count += 1
+        if not self._defer and self.count != 2:
             raise KeyboardInterrupt
 
     @contextlib.contextmanager
@@ -459,7 +485,7 @@ class _SigintGuard:
     def installed(self):
         """Handle SIGINT for the duration of one :func:`main` call (main thread only, and
         only where Python's default handler is in place)."""
-        self.seen = False
+        self.count = 0
         self._defer = False
         old = None
         if threading.current_thread() is threading.main_thread():

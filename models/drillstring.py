@@ -14,15 +14,21 @@ Two sign conventions (see ``docs/model.md``):
     ``psi' = Omega2 - w``; stick ``psi' = Omega2`` until ``T`` has risen to ``Tbs``.
     Requires ``Tbs > Tbd`` (defaults 4000, 2000).
 
+Both conventions require ``k2 >= -4 k1**3 / (27 Tbs**2)``: a softening spring must
+still reach the static friction, else a stuck bit is never released (there is no
+release point); a branch that gets there ends with that reason.
+
 Objects: ``fixed-point`` (steady drilling), ``stick-slip`` (the stick-slip
 limit cycle) and ``unstable`` (the grazing orbit bounding the fixed point's
 basin).  Their meeting point is the non-smooth fold, labelled ``"fold"``.
 """
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import numpy as np
+from scipy.optimize import brentq
 
 from contin import (CycleObject, FixedPointObject, GrazingObject, HybridModel, NoSolution,
                     Parameter, ParameterError)
@@ -52,11 +58,64 @@ def spring_torque(phi, k1, k2):
     return k1 * phi + k2 * phi ** 3
 
 
+def peak_torque(k1: float, k2: float) -> float:
+    """Largest spring torque over ``phi > 0`` (N m): ``inf`` unless the spring softens
+    (``k2 < 0``), then ``(2/3) k1 sqrt(k1 / (-3 k2))`` at ``phi = sqrt(k1 / (-3 k2))``."""
+    if k2 >= 0:
+        return float("inf")
+    return 2.0 / 3.0 * k1 * float(np.sqrt(k1 / (-3.0 * k2)))
+
+
+def softening_limit(k1: float, torque: float) -> float:
+    """Most negative ``k2`` for which ``k1*phi + k2*phi**3`` still reaches ``torque`` (> 0):
+    ``-4 k1**3 / (27 torque**2)``.  Below it a stuck bit is never released."""
+    return -4.0 * k1 ** 3 / (27.0 * torque ** 2)
+
+
 def twist_at_torque(torque: float, k1: float, k2: float) -> float | None:
-    """Smallest positive twist where ``k1*phi + k2*phi**3 = torque`` (> 0), or None."""
-    roots = np.roots([k2, 0.0, k1, -torque]) if k2 != 0 else np.array([torque / k1])
-    real = [r.real for r in np.atleast_1d(roots) if abs(r.imag) <= 1e-9 * (1 + abs(r)) and r.real > 0]
-    return min(real) if real else None
+    """Smallest positive twist where ``k1*phi + k2*phi**3 = torque`` (> 0), or None.
+
+    Bracketed root finding on the increasing part of the spring law (``k1 > 0``): exact
+    to round-off for any ``k2``, also a tiny one (``np.roots`` overflows for
+    ``|k2| < 1e-300`` and loses digits of the small root for ``|k2| << k1``); None exactly
+    where :func:`peak_torque` is below ``torque``.
+    """
+    if not torque > 0:
+        return None
+    hi = torque / k1
+    if k2 == 0:
+        return hi
+    T = lambda x: k1 * x + k2 * x ** 3 - torque
+    if k2 > 0 and T(hi) < 0:               # T(torque/k1) = k2 (torque/k1)^3, but for round-off
+        hi *= 1 + 1e-12
+    if k2 < 0:
+        if peak_torque(k1, k2) < torque:
+            return None
+        top = math.sqrt(k1 / (-3.0 * k2))  # the peak (inf for a negligible k2)
+        for _ in range(64):                # T(torque/k1) < 0 here: widen up to the peak
+            if T(hi) >= 0 or hi >= top:
+                break
+            hi = min(2.0 * hi, top)
+        if T(hi) < 0:                      # the peak equals torque to round-off
+            return hi
+    if T(hi) == 0:
+        return hi
+    return brentq(T, 0.0, hi, xtol=1e-15 * hi, rtol=4 * np.finfo(float).eps, maxiter=200)
+
+
+def _root_near_linear(torque: float, k1: float, k2: float) -> float:
+    """The root of ``k1*phi + k2*phi**3 = torque`` on the increasing part of the spring law
+    where there is one, else the real root nearest ``torque/k1``."""
+    if torque == 0:
+        return 0.0
+    phi = twist_at_torque(abs(torque), k1, k2)
+    if phi is not None:
+        return math.copysign(phi, torque)
+    roots = np.roots([k2, 0.0, k1, -torque])   # |torque| above a softening spring's peak
+    real = [r.real for r in roots if abs(r.imag) < 1e-9 * (1 + abs(r))]
+    if not real:                               # pragma: no cover - a real cubic has a real root
+        raise NoSolution("no fixed point: k1*phi + k2*phi^3 = Tbd -/+ c1*Omega2 has no real root")
+    return min(real, key=lambda r: abs(r - torque / k1))
 
 
 def _twist(torque: float, v: Mapping[str, float], what: str, object_name: str) -> float:
@@ -109,20 +168,21 @@ def pendulum(convention: str = "printed", **values: float) -> HybridModel:
         if convention == "physical" and not v["Tbs"] > v["Tbd"]:
             return (f"convention physical requires Tbs > Tbd (static friction above dynamic), "
                     f"got Tbs={v['Tbs']:g}, Tbd={v['Tbd']:g}")
+        k2_min = softening_limit(v["k1"], v["Tbs"])
+        if v["k2"] < k2_min:
+            return (f"parameter k2 = {v['k2']!r} admits no release point: the softening spring "
+                    f"torque k1*phi + k2*phi^3 never reaches Tbs = {v['Tbs']:g} N m "
+                    f"(it peaks at {peak_torque(v['k1'], v['k2']):.6g} N m); with k1 = {v['k1']:g}, "
+                    f"Tbs = {v['Tbs']:g} the allowed range is k2 >= {k2_min:.6g} N m")
         return None
 
     m.add_constraint(check)
 
     def fixed_point(v: Mapping[str, float]) -> np.ndarray:
         torque = v["Tbd"] - s * v["c1"] * v["Omega2"]
-        lin = torque / v["k1"]
         if v["k2"] == 0:
-            return np.array([lin, v["Omega2"]])
-        roots = np.roots([v["k2"], 0.0, v["k1"], -torque])
-        real = [r.real for r in roots if abs(r.imag) < 1e-9 * (1 + abs(r))]
-        if not real:
-            raise NoSolution("no fixed point: k1*phi + k2*phi^3 = Tbd -/+ c1*Omega2 has no real root")
-        return np.array([min(real, key=lambda r: abs(r - lin)), v["Omega2"]])
+            return np.array([torque / v["k1"], v["Omega2"]])
+        return np.array([_root_near_linear(torque, v["k1"], v["k2"]), v["Omega2"]])
 
     def release(v: Mapping[str, float]) -> np.ndarray:
         return np.array([_twist(v["Tbs"], v, "release point", "stick-slip cycle"), 0.0])
