@@ -65,6 +65,8 @@ def _interval(model: HybridModel, name: str, bounds: tuple[float, float] | None,
     if bounds is None:
         return q.closed_range()
     try:
+        if len(bounds) != 2:
+            raise ValueError
         lo, hi = float(bounds[0]), float(bounds[1])
     except (TypeError, ValueError, IndexError):
         raise OptionError(f"{caller}: bounds of {name} must be two numbers (low, high), "
@@ -75,10 +77,18 @@ def _interval(model: HybridModel, name: str, bounds: tuple[float, float] | None,
 
 
 def _bounds(model: HybridModel, name: str, start: float, stop: float) -> tuple[float, float]:
-    q = model.parameters[name]
-    q.check(start)
-    q.check(stop)
-    return (min(start, stop), max(start, stop))
+    """Both ends checked against the range and the model's conditions (ParameterError)."""
+    for v in (start, stop):
+        model.validate({name: v})
+    return (min(float(start), float(stop)), max(float(start), float(stop)))
+
+
+def _options(options, integration) -> tuple[ContinuationOptions, IntegrationOptions | None]:
+    if options is not None and not isinstance(options, ContinuationOptions):
+        raise OptionError(f"options must be a ContinuationOptions, got {type(options).__name__}")
+    if integration is not None and not isinstance(integration, IntegrationOptions):
+        raise OptionError(f"integration must be an IntegrationOptions, got {type(integration).__name__}")
+    return options or ContinuationOptions(), integration
 
 
 def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
@@ -244,7 +254,7 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
     NoSolution
         The object exists at neither end.
     """
-    options = options or ContinuationOptions()
+    options, integration = _options(options, integration)
     _check_param(model, param)
     start = model.values[param] if start is None else start
     if stop is None:
@@ -297,6 +307,8 @@ def follow(model: HybridModel, param: str, start: float | None = None, stop: flo
     Objects that exist nowhere on the interval are left out of the result;
     :func:`branch` raises for them instead.
     """
+    if isinstance(objects, str):
+        objects = [objects]
     names = list(model.objects) if objects is None else list(objects)
     out: dict[str, Branch] = {}
     for name in names:
@@ -389,7 +401,7 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
         Free parameters ``[param, fold parameter]``; ``meta["exists_side"]`` says
         on which side of the curve (in the fold parameter) the object exists.
     """
-    options = options or ContinuationOptions()
+    options, integration = _options(options, integration)
     if not fold.free or not fold.monitor:
         raise OptionError("fold_curve: the special point is not the zero of a test function "
                           f"(label {fold.label!r}, kind {fold.kind!r})")

@@ -56,15 +56,26 @@ class IntegrationOptions:
     max_steps: int = 48
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.resolution, (int, float)) and 0 < self.resolution < 100):
-            raise OptionError(f"integration option resolution must lie in (0, 100), got {self.resolution!r}")
+        if isinstance(self.resolution, bool) or not (isinstance(self.resolution, (int, float))
+                                                     and 0 < self.resolution < 100):
+            raise OptionError(f"integration option resolution must lie in (0, 100), "
+                              f"got {self.resolution!r}")
         for name in ("steps", "dense_steps", "max_steps"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= 10000:
                 raise OptionError(f"integration option {name} must be an integer in [1, 10000], got {v!r}")
+        if isinstance(self.steps, int) and isinstance(self.max_steps, int) and \
+                not isinstance(self.max_steps, bool) and self.max_steps < self.steps:
+            raise OptionError(f"integration option max_steps ({self.max_steps}) must not be below "
+                              f"steps ({self.steps})")
         for name in ("sequence", "dense_sequence"):
-            seq = tuple(getattr(self, name))
-            if not seq or any((not isinstance(n, int)) or n < 1 for n in seq) or \
+            raw = getattr(self, name)
+            try:
+                seq = tuple(raw)
+            except TypeError:
+                raise OptionError(f"integration option {name} must be a sequence of increasing "
+                                  f"positive integers, got {raw!r}") from None
+            if not seq or any((not isinstance(n, int)) or isinstance(n, bool) or n < 1 for n in seq) or \
                     any(b <= a for a, b in zip(seq, seq[1:])):
                 raise OptionError(f"integration option {name} must be increasing positive "
                                   f"integers, got {seq!r}")

@@ -229,6 +229,10 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                                     f"{name} reached its bound"))
                 return Trace(Y, iters, events, tangent=t, stop_reason=f"{name} reached its bound {zl[n_u - 1 - k]:.10g}"
                              + ("" if itl >= 0 else " (location did not converge)"))
+        if np.max(np.abs(z / s)) > 1e9:
+            return Trace(Y, iters, events, tangent=t, stop_reason="unknowns grow without bound at "
+                         + ", ".join(f"{n}={system.params(z)[i]:.10g}"
+                                     for n, i in zip(system.free, system.free_idx)))
         bad = system.admissible(z)
         if bad:
             return Trace(Y, iters, events, tangent=t, stop_reason=f"left the admissible parameters: {bad}")

@@ -65,6 +65,10 @@ def observables_function(model: HybridModel, mode: str) -> ca.Function:
     return ca.Function(f"obs_{mode}", [model.x, model.psym], [g, gd])
 
 
+#: Points per batched evaluation of point data (a branch of any length reuses one function).
+CHUNK = 64
+
+
 class Problem:
     """Base class: see the module docstring for the contract."""
 
@@ -176,9 +180,23 @@ class Problem:
         """Orbit samples, observables, their time derivatives, stability matrices and
         interior values for many points in one call; each output has the points
         stacked along columns."""
-        k = U.shape[0]
-        if k not in self._batched:
-            if self._point_fn is None:
-                self._point_fn = compiled.cached(self.pointdata, *self._identity(), "pointdata")
-            self._batched[k] = self._point_fn.map(k)
-        return [np.array(o) for o in self._batched[k](U.T, P.T)]
+        if self._point_fn is None:
+            self._point_fn = compiled.cached(self.pointdata, *self._identity(), "pointdata")
+        n = U.shape[0]
+        # fixed chunks: one mapped function serves every branch length, memory stays bounded
+        size = min(CHUNK, n) if n < CHUNK else CHUNK
+        if size not in self._batched:
+            self._batched[size] = self._point_fn.map(size)
+        fn = self._batched[size]
+        parts = []
+        for a in range(0, n, size):
+            u, p = U[a:a + size], P[a:a + size]
+            pad = size - len(u)
+            if pad:                               # repeat the last point to fill the chunk
+                u = np.vstack([u, np.repeat(u[-1:], pad, 0)])
+                p = np.vstack([p, np.repeat(p[-1:], pad, 0)])
+            outs = [np.array(o) for o in fn(u.T, p.T)]
+            if pad:
+                outs = [o[:, : o.shape[1] // size * (size - pad)] for o in outs]
+            parts.append(outs)
+        return [np.hstack([q[i] for q in parts]) for i in range(len(parts[0]))]
