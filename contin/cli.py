@@ -550,16 +550,9 @@ def _main(argv: list[str]) -> int:
 
 
 def _interrupted(exc: BaseException) -> bool:
-    """Whether ``exc`` was caused by a Ctrl-C: a SIGINT that arrives inside a CasADi call
-    surfaces as ``SystemError(... returned a result with an exception set)`` whose cause
-    is the KeyboardInterrupt."""
-    seen = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, KeyboardInterrupt):
-            return True
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__
-    return False
+    """Whether ``exc`` was caused by a Ctrl-C (also when CasADi wrapped it in a SystemError)."""
+    from .pseudo_arclength import interrupted
+    return interrupted(exc)
 
 
 if __name__ == "__main__":
