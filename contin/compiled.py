@@ -124,38 +124,46 @@ def cached(fn: ca.Function, *key_parts: str) -> ca.Function:
                 so.unlink()
             except OSError:
                 pass
+    taken: list[Path] = []           # locks this call holds until the compiler owns them
     try:
         d.mkdir(parents=True, exist_ok=True)
         lock = d / f"{key}.so.lock"
         slot = d / "compiling.lock"      # one compilation at a time per cache folder
-        if m == "background" and not _take(slot):
-            return fn
+        if m == "background":
+            if not _take(slot):
+                return fn
+            taken.append(slot)
         if not _take(lock):
-            if m == "background":
-                slot.unlink()
             return fn
+        taken.append(lock)
         renamed = ca.Function(key, fn.sx_in(), fn.call(fn.sx_in()))
         cname = f"{key}_{os.getpid()}"      # a C identifier; the file is cname.c
-        c_path = str(d / f"{cname}.c")
+        c_path = Path(d / f"{cname}.c")
+        taken.append(c_path)
         cg = ca.CodeGenerator(cname, {"with_header": False})
         cg.add(renamed)
         cg.generate(str(d) + os.sep)
-        proc = _compile(Path(c_path), so, slot if m == "background" else lock)
+        # the shell script removes the C file and the locks it is given when it ends
+        proc = _compile(c_path, so, slot if m == "background" else lock)
         if proc is None:
-            for f in (Path(c_path), lock, slot):
-                if f.exists():
-                    f.unlink()
             return fn
+        taken.clear()
         if m == "sync":
             proc.wait()
+            lock.unlink(missing_ok=True)
             if so.exists():
                 f = ca.external(key, str(so))
                 _LOADED[key] = f
                 return f
-    except OSError as e:  # a read-only or full cache folder must not stop the computation
+    except (OSError, RuntimeError) as e:  # a read-only or full cache, a broken library
         logging.getLogger("contin").info("cache unavailable (%s); continuing uncompiled", e)
+    finally:
+        for f in taken:
+            try:
+                f.unlink()
+            except OSError:
+                pass
     return fn
-
 
 class Evaluator:
     """Zero-copy evaluation of a function ``(u, p) -> one column`` (CasADi's buffer

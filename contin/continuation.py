@@ -49,6 +49,7 @@ def problem(model: HybridModel, obj: str, integration: IntegrationOptions | None
         clone = object.__new__(type(prob))
         clone.__dict__.update(prob.__dict__)
         clone.model = model
+        clone.decl = model.objects[obj]
         prob = clone
     return prob
 
@@ -135,13 +136,14 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
         last = tr.Y[-2]
         new = System(prob, system.model.pdict(system.params(last)), system.free, system.pinned,
                      system.spans)
+        new.scale = system.scale.copy()     # same arclength units as the coarse piece
         try:
             y1, _ = pal.solve_at(new, last, opts)
         except ConvergenceError:
             break
         rest = pal.trace(new, y1, direction, limits, opts, along=tr.tangent)
         n = len(tr.Y) - 2          # points kept from the coarse piece
-        events = [e for e in tr.events[:-1] if e.index < n] + \
+        events = [e for e in tr.events[:-1] if e.index <= n] + \
                  [dataclasses.replace(e, index=e.index + n) for e in rest.events]
         tr = pal.Trace(tr.Y[:n] + rest.Y, tr.newton_iterations[:n] + rest.newton_iterations,
                        events, rest.stop_reason, rest.tangent)
@@ -168,7 +170,7 @@ def _join(back: pal.Trace, ahead: pal.Trace) -> pal.Trace:
                      f"low end: {back.stop_reason}; high end: {ahead.stop_reason}")
 
 
-def _make_branch(system: System, tr: pal.Trace) -> Branch:
+def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     prob = system.problem
     model = system.model
     Y = np.array(tr.Y)
@@ -178,7 +180,6 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
     npts = len(Y)
     ncol = X.shape[1] // npts
     nS = S.shape[1] // npts
-    nH = H.shape[1] // npts
     # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
     nobs = len(prob.observable_names)
     G3 = G.reshape(nobs, npts, ncol)
@@ -195,7 +196,11 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
     nrow = S.shape[0]
     stable, M = prob.stabilities(S.reshape(nrow, npts, nS).transpose(1, 0, 2))
     stop_reason = tr.stop_reason
-    keep = npts
+    # virtual points (a guard crossed inside a segment): keep the run around the seed
+    Hmin = H.reshape(H.shape[0], npts, -1).min(axis=(0, 2)) if H.size else np.ones(npts)
+    bad = np.nonzero(Hmin < -1e-8)[0]
+    first = int(bad[bad < seed].max()) + 1 if np.any(bad < seed) else 0
+    keep = int(bad[bad >= seed].min()) if np.any(bad >= seed) else npts
     for i in range(npts):
         sc = prob.scalars(U[i])
         for j, name in enumerate(prob.observable_names):
@@ -204,26 +209,25 @@ def _make_branch(system: System, tr: pal.Trace) -> Branch:
             sc[f"{name}_start"] = float(G3[j, i, 0])
         for key, v in sc.items():
             summaries.setdefault(key, []).append(v)
-        if nH and np.min(H[:, i * nH:(i + 1) * nH]) < -1e-8 and keep == npts:
-            keep = i
     labels = [""] * npts
-    special = []
     for ev in tr.events:
         labels[ev.index] = ev.label
-    if keep < npts:
-        p = P[keep]
-        stop_reason = (f"orbit crosses a switching surface inside a segment (virtual beyond here) at "
-                       + ", ".join(f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx)))
+    for where in ([first - 1] if first > 0 else []) + ([keep] if keep < npts else []):
+        p = P[where]
+        stop_reason = ("orbit crosses a switching surface inside a segment (virtual beyond here) at "
+                       + ", ".join(f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx))
+                       + "; " + stop_reason)
+    sl = slice(first, keep)
     b = Branch(model=model.name, variant=model.variant, object=prob.obj_name, kind=prob.kind,
                free=system.free, parameter_names=list(model.parameters),
-               unknown_names=prob.unknown_names, P=P[:keep], U=U[:keep],
-               summaries={k: np.array(v[:keep]) for k, v in summaries.items()},
-               stable=stable[:keep], multipliers=M[:keep],
-               newton_iterations=tr.newton_iterations[:keep], labels=labels[:keep], special=[],
+               unknown_names=prob.unknown_names, P=P[sl], U=U[sl],
+               summaries={k: np.array(v[sl]) for k, v in summaries.items()},
+               stable=stable[sl], multipliers=M[sl],
+               newton_iterations=tr.newton_iterations[sl], labels=labels[sl], special=[],
                stop_reason=stop_reason, problem=prob)
     for ev in tr.events:
-        if ev.index < keep:
-            b.special.append(b._special(ev.index, ev.label, ev.kind, ev.message, ev.monitor))
+        if first <= ev.index < keep:
+            b.special.append(b._special(ev.index - first, ev.label, ev.kind, ev.message, ev.monitor))
     return b
 
 
@@ -290,13 +294,13 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
         # Ctrl-C, or the caller wants the special point `until`, found between start and seed
         tr = _join(back, pal.Trace([y0], [0], [], "not traced"))
         tr.stop_reason = f"towards {param}={start:g}: {back.stop_reason}; towards {param}={stop:g}: not traced"
-        return _make_branch(back_system, tr)
+        return _make_branch(back_system, tr, seed=len(back.Y) - 1)
     ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options)
     finest = max(ahead_system, back_system, key=lambda s: s.problem.opts.steps)
     tr = _join(back, ahead)
     tr.stop_reason = (f"towards {param}={start:g}: {back.stop_reason}; "
                       f"towards {param}={stop:g}: {ahead.stop_reason}")
-    return _make_branch(finest, tr)
+    return _make_branch(finest, tr, seed=len(back.Y) - 1)
 
 
 def follow(model: HybridModel, param: str, start: float | None = None, stop: float | None = None,
@@ -442,6 +446,7 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
     if len(parts) == 1 and len(dirs) == 2:
         parts.append(pal.Trace([y0], [0], [], "not traced (interrupted)"))
     tr = _join(*parts) if len(parts) == 2 else parts[0]
+    seed = len(parts[0].Y) - 1 if len(parts) == 2 else 0
     # keep [lo, hi] only (the trace may have started outside it)
     k = system.n_u
     keep = [i for i, y in enumerate(tr.Y) if lo - 1e-12 * max(1, abs(lo)) <= y[k] <= hi + 1e-12 * max(1, abs(hi))]
@@ -450,7 +455,8 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
         tr = pal.Trace([tr.Y[i] for i in keep], [tr.newton_iterations[i] for i in keep],
                        [dataclasses.replace(e, index=remap[e.index]) for e in tr.events if e.index in remap],
                        tr.stop_reason)
-    b = _make_branch(finest, tr)
+        seed = remap.get(seed, 0)
+    b = _make_branch(finest, tr, seed=seed)
     b.kind = f"{prob.kind}:{fold.label}-curve"
     b.meta.update({"curve_of": fold.label, "monitor": fold.monitor, "located_in": second,
                    "exists_side": fold.side})

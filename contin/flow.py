@@ -5,13 +5,13 @@ is built with a fixed number of macro steps of the extrapolated (Gragg-
 Bulirsch-Stoer) midpoint rule.  The step is ``T / steps``, so the discrete map
 is a smooth function of ``(x0, T, p)`` and its Jacobians, obtained by
 algorithmic differentiation of the expression, are exact derivatives of the
-map that is solved.  Nothing is compiled: the expressions are evaluated by
-CasADi's ``SX`` virtual machine, which costs tens of microseconds per call for
-the sizes used here (see ``docs/design.md``).
+map that is solved.  The expressions are evaluated by CasADi's ``SX`` virtual
+machine, or as C code compiled in the background (``contin.compiled``; see
+``docs/design.md``).
 
 Accuracy is set by :class:`IntegrationOptions`.  The default (12 macro steps
 of order 12) integrates a 5 s slip arc of the drill-string pendulum to about
-3e-12, enough to place folds within 1e-10 of their closed form.
+3e-12, enough to place folds within about 1e-12 of their closed form.
 """
 from __future__ import annotations
 
@@ -89,7 +89,8 @@ class IntegrationOptions:
         """Twice the steps (and dense samples), or None beyond ``max_steps``."""
         if 2 * self.steps > self.max_steps:
             return None
-        return dataclasses.replace(self, steps=2 * self.steps, dense_steps=2 * self.dense_steps)
+        return dataclasses.replace(self, steps=2 * self.steps,
+                                   dense_steps=min(2 * self.dense_steps, 10000))
 
 
 def resolution_monitor(jac: Field, x0: ca.SX, T: ca.SX, p: ca.SX,

@@ -250,11 +250,13 @@ class HybridModel:
 
     def add_mode(self, name: str, field) -> None:
         """Declare a mode with vector field ``field`` (one expression per state)."""
+        self._fingerprint = None
         self.modes[name] = Mode(name, self._vec(field, f"vector field of mode {name}"))
 
     def add_surface(self, name: str, guard, direction: int, tangency_label: str | None = None,
                     description: str = "") -> None:
         """Declare a switching surface ``guard = 0`` crossed in ``direction`` (-1 or +1)."""
+        self._fingerprint = None
         if direction not in (-1, 1):
             raise ModelError(f"surface {name}: direction must be -1 or +1, got {direction}")
         g = ca.SX(guard)
@@ -265,6 +267,7 @@ class HybridModel:
 
     def add_transition(self, source: str, surface: str, target: str, reset=None) -> None:
         """Leave mode ``source`` on ``surface`` into mode ``target`` through ``reset``."""
+        self._fingerprint = None
         for mname in (source, target):
             if mname not in self.modes:
                 raise ModelError(f"transition: unknown mode {mname!r}")
@@ -275,6 +278,7 @@ class HybridModel:
 
     def add_observable(self, name: str, expr, unit: str = "") -> None:
         """A scalar quantity summarised along orbits (its max and min are recorded)."""
+        self._fingerprint = None
         self.observables[name] = (ca.SX(expr), unit)
 
     def add_constraint(self, check: Callable[[Mapping[str, float]], str | None]) -> None:
@@ -282,6 +286,7 @@ class HybridModel:
         self.constraints.append(Constraint(check))
 
     def add_object(self, obj: ObjectDecl) -> None:
+        self._fingerprint = None
         self.objects[obj.name] = obj
 
     # ------------------------------------------------------------------ values
@@ -332,18 +337,25 @@ class HybridModel:
 
     # ------------------------------------------------------------------ identity
     def fingerprint(self) -> str:
-        """A hash of the symbolic content: changes whenever the model's equations do."""
+        """A hash of the symbolic content: changes whenever the model's equations do
+        (computed once; the declaration methods reset it)."""
+        if self.__dict__.get("_fingerprint"):
+            return self._fingerprint
         h = hashlib.sha256()
         h.update(f"{self.name}|{self.variant}|{self.state_names}|{list(self.parameters)}".encode())
         for m in self.modes.values():
             h.update(f"mode {m.name} {m.field}".encode())
         for s in self.surfaces.values():
-            h.update(f"surface {s.name} {s.guard} {s.direction}".encode())
+            h.update(f"surface {s.name} {s.guard} {s.direction} {s.tangency_label}".encode())
         for t in self.transitions.values():
             h.update(f"tr {t.source} {t.surface} {t.target} {t.reset}".encode())
         for k, (e, _) in self.observables.items():
             h.update(f"obs {k} {e}".encode())
-        return h.hexdigest()[:16]
+        for o in self.objects.values():          # declarations, without their guess functions
+            fields = {f.name: getattr(o, f.name) for f in dataclasses.fields(o) if f.name != "guess"}
+            h.update(f"object {type(o).__name__} {sorted(fields.items())}".encode())
+        self._fingerprint = h.hexdigest()[:16]
+        return self._fingerprint
 
     def vector_field(self, mode: str) -> ca.Function:
         """``f(x, p)`` of a mode as a CasADi function."""

@@ -24,8 +24,9 @@ class ContinuationOptions:
     """Pseudo-arclength continuation settings.
 
     Step sizes are arclengths in scaled unknowns: states and times as they
-    are, the free parameters divided by their scale (the larger of 1 and the
-    absolute start value), so the same defaults serve ``Omega2`` and ``J1``.
+    are, the free parameters divided by their scale (the largest of 1, the
+    absolute start value and a tenth of the interval followed), so the same
+    defaults serve ``Omega2`` and ``J1``.
 
     Parameters
     ----------
@@ -36,7 +37,8 @@ class ContinuationOptions:
     max_points : int
         Largest number of points on a branch, special points included (default 2000).
     newton_tol : float
-        Corrector tolerance on the residual and the update, sup norm (default 1e-11;
+        Corrector tolerance on the scaled update (or Deuflhard's estimate of the error left
+        after it), sup norm, relative (default 1e-11;
         allowed 1e-15 to 1e-3).
     max_newton : int
         Corrector iterations before a step is refused (default 8).

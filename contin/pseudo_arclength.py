@@ -56,8 +56,8 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
     """Solve ``[G(z); b(z)] = 0`` from ``z``; ``border(z, M, M_y) -> (value, gradient)``.
 
     Returns ``(z, iterations, G_y, M)`` with ``G_y`` and the monitors ``M`` from the
-    last evaluation (one update before ``z``: off by the square of the final
-    update, far below the tolerance).  Convergence is judged on the scaled
+    last evaluation (one update before ``z``: off by the order of that update,
+    below the tolerance).  Convergence is judged on the scaled
     update.  Raises ConvergenceError.
     """
     s = system.scale
@@ -88,13 +88,19 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
 def tangent(J: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
     """Unit null vector of ``J`` in scaled unknowns, oriented along ``previous``."""
     Js = J * scale
-    if previous is None:
-        t = np.linalg.svd(Js)[2][-1]
-    else:
-        t = np.linalg.solve(np.vstack([Js, previous]), np.concatenate([np.zeros(J.shape[0]), [1.0]]))
-        t /= np.linalg.norm(t)
-        if t @ previous < 0:
-            t = -t
+    try:
+        if previous is None:
+            t = np.linalg.svd(Js)[2][-1]
+        else:
+            t = np.linalg.solve(np.vstack([Js, previous]),
+                                np.concatenate([np.zeros(J.shape[0]), [1.0]]))
+            t /= np.linalg.norm(t)
+            if t @ previous < 0:
+                t = -t
+    except np.linalg.LinAlgError:
+        raise ConvergenceError("no tangent (singular bordered Jacobian)") from None
+    if not np.all(np.isfinite(t)):
+        raise ConvergenceError("no tangent (non-finite)")
     return t
 
 
@@ -253,7 +259,3 @@ def solve_at(system: System, y0: np.ndarray, opts: ContinuationOptions) -> tuple
         raise ValueError("solve_at needs exactly one free unknown more than equations")
     return newton(system, y0, _fix(k, y0[k]), opts.newton_tol, 4 * opts.max_newton)[:2]
 
-
-def locate(system: System, y0: np.ndarray, monitor: int, opts: ContinuationOptions) -> np.ndarray:
-    """The zero of active monitor ``monitor`` near ``y0`` (all free parameters released)."""
-    return newton(system, y0, _monitor(monitor), opts.locate_tol, 4 * opts.max_newton)[0]

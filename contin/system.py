@@ -47,8 +47,9 @@ class System:
         self.n_u = problem.n
         self.dim = self.n_u + len(free)
         self.n_eq = self.n_u + len(self.pinned)
-        if self.n_eq + 1 != self.dim and self.n_eq != self.dim:
-            raise ValueError(f"system has {self.n_eq} equations for {self.dim} unknowns")
+        if self.n_eq + 1 != self.dim:
+            raise ValueError(f"system has {self.n_eq} equations for {self.dim} unknowns "
+                             f"(continuation needs one unknown more)")
         self.spans = dict(spans or {})
         self.scale = np.ones(self.dim)
         for j, (name, i) in enumerate(zip(self.free, self.free_idx)):
@@ -73,7 +74,7 @@ class System:
     def admissible(self, y: np.ndarray) -> str | None:
         """None if the parameters at ``y`` are allowed, else the reason they are not."""
         try:
-            self.model.validate({n: float(v) for n, v in zip(self.free, y[self.n_u:])})
+            self.model.validate(self.model.pdict(self.params(y)))
         except ValueError as e:
             return str(e)
         return None

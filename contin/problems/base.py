@@ -157,7 +157,8 @@ class Problem:
             JGM = ca.jacobian(GM, y)
             ng = G.shape[0]
             out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]))
-            fn = ca.Function(f"kernel_{len(self._kernels)}", [self._u, p], [out])
+            name = "kernel_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
+            fn = ca.Function(name, [self._u, p], [out])
             self._kernels[key] = compiled.cached(fn, *self._identity(), f"kernel{key}")
         return self._kernels[key]
 
@@ -183,8 +184,9 @@ class Problem:
         if self._point_fn is None:
             self._point_fn = compiled.cached(self.pointdata, *self._identity(), "pointdata")
         n = U.shape[0]
-        # fixed chunks: one mapped function serves every branch length, memory stays bounded
-        size = min(CHUNK, n) if n < CHUNK else CHUNK
+        # fixed chunk sizes (powers of two up to CHUNK): a handful of mapped functions
+        # serves every branch length, and memory stays bounded
+        size = min(CHUNK, 1 << max(0, (n - 1).bit_length()))
         if size not in self._batched:
             self._batched[size] = self._point_fn.map(size)
         fn = self._batched[size]

@@ -100,16 +100,6 @@ class Cycle(Problem):
         x = np.asarray(self.decl.guess(values), dtype=float)
         return simulate.cycle_guess(self.model, self.decl.modes, x, values, name=self.obj_name)
 
-    def stability(self, S: np.ndarray) -> tuple[bool, np.ndarray]:
-        if not np.all(np.isfinite(S)):
-            # a tangential arrival (the fold itself): the saltation matrix is undefined
-            return False, np.full(S.shape[0], np.nan)
-        mu = np.linalg.eigvals(S)
-        trivial = int(np.argmin(np.abs(mu - 1.0)))
-        rest = np.delete(mu, trivial)
-        mu = np.concatenate([[mu[trivial]], rest[np.argsort(-np.abs(rest))]])
-        return bool(np.all(np.abs(rest) < 1.0)), mu
-
     def stabilities(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         good = np.all(np.isfinite(S), axis=(1, 2))
         mu = np.full(S.shape[:2], np.nan, complex)

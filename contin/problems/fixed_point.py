@@ -39,11 +39,6 @@ class FixedPoint(Problem):
 
     def stabilities(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ev = np.linalg.eigvals(S)
-        order = np.lexsort((ev.imag, ev.real), axis=-1) if ev.ndim == 2 else None
-        ev = np.take_along_axis(ev, order, axis=1)
+        ev = np.take_along_axis(ev, np.lexsort((ev.imag, ev.real), axis=-1), axis=1)
         return np.all(ev.real < 0, axis=1), ev
 
-    def stability(self, S: np.ndarray) -> tuple[bool, np.ndarray]:
-        ev = np.linalg.eigvals(S)
-        ev = ev[np.lexsort((ev.imag, ev.real))]
-        return bool(np.all(ev.real < 0)), ev

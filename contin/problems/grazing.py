@@ -7,9 +7,10 @@ Unknowns: the initial state ``x0`` and the duration ``T``.  Equations
 between an equilibrium and a stick-slip cycle (the limit of an unstable
 periodic orbit of a regularised friction law).
 
-Monitors (terminal): ``h_limit(x0)``, whose zero is where the start point
-meets the surface ``limit`` (there the grazing orbit coincides with a
-genuine orbit of the hybrid system: the model's fold), and ``T``.
+Monitors (terminal, positive where the orbit exists): ``h_limit(x0)`` signed
+so, whose zero is where the start point meets the surface ``limit`` (there the
+grazing orbit coincides with a genuine orbit of the hybrid system: the model's
+fold); ``T``; and the integration's resolution.
 The orbit is unstable: its saltation matrix is singular at the tangency.
 """
 from __future__ import annotations
