@@ -42,12 +42,17 @@ def mode() -> str:
     return m if m in ("background", "sync", "off") else "background"
 
 
-def cache_dir() -> Path:
-    d = os.environ.get("CONTIN_CACHE_DIR")
+def user_cache(name: str, variable: str) -> Path:
+    """``$variable`` if set, else ``$XDG_CACHE_HOME/name`` (default ``~/.cache/name``)."""
+    d = os.environ.get(variable)
     if d:
         return Path(d)
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "contin"
+    return Path(base) / name
+
+
+def cache_dir() -> Path:
+    return user_cache("contin", "CONTIN_CACHE_DIR")
 
 
 def source_hash() -> str:

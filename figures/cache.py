@@ -24,11 +24,8 @@ _STATE = {"dir": None, "enabled": True, "hits": 0, "misses": 0}
 
 
 def default_dir() -> Path:
-    d = os.environ.get("CONTIN_FIGURES_CACHE")
-    if d:
-        return Path(d)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "contin-figures"
+    from contin.compiled import user_cache
+    return user_cache("contin-figures", "CONTIN_FIGURES_CACHE")
 
 
 def configure(directory: str | os.PathLike | None = None, enabled: bool = True) -> None:
