@@ -241,7 +241,7 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
 def _branch(model: HybridModel, obj: str, param: str, start: float | None = None,
             stop: float | None = None, options: ContinuationOptions | None = None,
             integration: IntegrationOptions | None = None,
-            until: str | None = None) -> Branch:
+            until: str | None = None, strict_ends: bool = True) -> Branch:
     """Follow object ``obj`` in parameter ``param`` from ``start`` towards ``stop``.
 
     The other parameters keep the model's base values.  Where the object
@@ -263,7 +263,11 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
     start = model.values[param] if start is None else start
     if stop is None:
         raise OptionError("branch: stop is required (the value of the parameter where to end)")
-    lo, hi = _bounds(model, param, start, stop)
+    if strict_ends:
+        lo, hi = _bounds(model, param, start, stop)
+    else:       # an end beyond the model's conditions: the branch stops where it leaves them
+        q = model.parameters[param]
+        lo, hi = sorted((q.check(start), q.check(stop)))
     if lo == hi:
         raise OptionError(f"branch: start and stop of {param} are equal ({start:g})")
     prob = problem(model, obj, integration)
@@ -359,7 +363,8 @@ def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | No
         if stop == start:
             continue
         try:
-            b = _branch(model, obj, param, start, stop, options, integration, until=label)
+            b = _branch(model, obj, param, start, stop, options, integration, until=label,
+                        strict_ends=bounds is not None)
         except NoSolution as e:
             reasons.append(str(e))
             continue

@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import reference as R
+
 import contin
 from contin import (Branch, ContinuationOptions, FileFormatError, IntegrationOptions, ModelError,
                     OptionError, Parameter, ParameterError, cli, continuation, load_branches,
@@ -106,6 +108,9 @@ def test_release_limit_is_exact():
     assert drillstring.peak_torque(k1, lim) == pytest.approx(tbs, rel=1e-12)
     m = drillstring.pendulum("physical", k2=lim * (1 - 1e-6))
     assert drillstring.twist_at_torque(tbs, k1, m.values["k2"]) is not None
+    # the independent root finder of tests/reference.py agrees on both sides of the limit
+    assert R.smallest_positive_root(tbs, k1, lim * (1 - 1e-6)) is not None
+    assert R.smallest_positive_root(tbs, k1, lim * (1 + 1e-6)) is None
     expect(ParameterError, lambda: drillstring.pendulum("physical", k2=lim * (1 + 1e-6)),
            "admits no release point")
 

@@ -84,18 +84,22 @@ def test_coarse_basin_map_is_bounded_by_the_unstable_orbit(conv, values):
 
 
 def test_events_agree_with_solve_ivp_simulation():
+    """Switching times and end states against the independent simulator of tests/reference.py
+    (its own equations, not the model declaration)."""
+    import reference as R
     m = drillstring.pendulum(convention="printed")
     x0 = np.array([[3.0, 0.5], [2.0, 9.0], [12.0, 1.0]]).T
     b = basins.integrate(m, x0, 25.0, 0.01, "slip", record=True)
+    sim = R.Pendulum("printed")
     for i in range(x0.shape[1]):
-        ref = simulate.hybrid(m, "slip", x0[:, i], m.values, 25.0)
+        ref = sim.simulate(x0[:, i], t_end=25.0)
         mine = b.trajectories[i]
-        assert [s.mode for s in mine[:6]] == [s.mode for s in ref[:6]]
-        for s, r in zip(mine[:6], ref[:6]):
-            if r.ended_on is not None:
-                assert abs(s.t[-1] - r.t[-1]) < 1e-6
-                assert s.ended_on == r.ended_on
-        assert np.allclose(b.x[:, i], ref[-1].x[:, -1], atol=1e-5)
+        ends = [float(s.t[-1]) for s in mine if s.ended_on is not None]
+        switches = sorted(ref.sticks + ref.releases)
+        assert len(ends) >= min(4, len(switches)) and len(switches) >= 1
+        for a, r in zip(ends[:4], switches[:4]):
+            assert abs(a - r) < 1e-6, (i, a, r)
+        assert np.allclose(b.x[:, i], ref.state, atol=1e-5)
 
 
 def test_numpy_and_casadi_backends_agree():

@@ -258,14 +258,9 @@ def test_unstable_branch_not_returned_beyond_fold(conv):
     lo_t, hi_t = sorted((p["Tbs"], p["Tbd"]))
     assert not lo_t < lo.liftoff_torque < hi_t          # brute force: virtual there
     m = drillstring.pendulum(convention=conv)
-    try:
-        b = continuation.branch(m, "unstable", "Omega2", 6.0, 7.0)
-    except NoSolution:
-        return
-    torque = b.summary("torque_start")
-    assert np.all((torque > lo_t) & (torque < hi_t)), (
-        f"{len(b)} points with lift-off torque {torque.min():.6g}..{torque.max():.6g} "
-        f"outside ({lo_t:g}, {hi_t:g})")
+    with pytest.raises(NoSolution, match="virtual"):
+        continuation.branch(m, "unstable", "Omega2", 6.0, 7.0)
+
 
 
 @pytest.mark.parametrize("conv", CONVS)

@@ -21,10 +21,11 @@ import pytest
 import contin
 from contin import cli
 
-try:                     # the independent closed form (tests/reference.py, put on the path by conftest)
-    import reference
-except ImportError:      # pragma: no cover - only the reference numbers are checked then
-    reference = None
+import numpy as np
+
+import reference         # the independent closed form and simulator (tests/reference.py)
+
+R = reference
 
 OMEGA2_FOLD = 5.2262888049454          # closed form / AUTO-07p, k2 = 0 (docs: reference/model.md)
 SLIP_TIME_FOLD = 4.9167089224
@@ -103,6 +104,15 @@ def test_fold_set_k2_moves_the_fold(capsys, convention, k2, expected):
     assert d["parameters"]["k2"] == float(k2)
     assert abs(d["value"] - OMEGA2_FOLD) > 1e-2
     assert abs(d["value"] - expected) < 1.5e-3   # reference/model.md gives 3 decimals
+    ref = R.Pendulum(convention, k2=float(k2)).fold_bisect("Omega2", 4.5, 6.0, tol=1e-11)
+    assert abs(d["value"] - ref) < 1e-7          # and brute-force bisection many more
+
+
+def test_fold_in_friction_torque(capsys):
+    """The fold in Tbd (printed) over its default range, across the Tbd > Tbs condition."""
+    d = fold_json(capsys, "--param", "Tbd")
+    ref = R.Pendulum("printed").fold_bisect("Tbd", 3000, 5000, tol=1e-12)
+    assert d["value"] == pytest.approx(ref, rel=1e-9)
 
 
 def test_fold_report_and_range(capsys):
@@ -229,8 +239,6 @@ def test_fold_curve_csv(capsys, tmp_path):
     out_file = tmp_path / "fold.csv"
     code, out, err = run(capsys, "fold-curve", "drillstring", "--params", "k2", "Omega2",
                          "--from", "-0.2", "--to", "0.9", "--out", str(out_file))
-    if code == 3 and "NotImplementedError" in err:
-        pytest.xfail("fold_curve pending")
     assert code == 0, err
     assert err == ""
     with open(out_file, newline="") as fh:
@@ -240,9 +248,11 @@ def test_fold_curve_csv(capsys, tmp_path):
     assert b.free == ["k2", "Omega2"]
     k2, om = b.values("k2"), b.values("Omega2")
     assert k2.min() == pytest.approx(-0.2) and k2.max() == pytest.approx(0.9)
-    at = lambda v: om[abs(k2 - v).argmin()]
-    assert abs(at(-0.2) - 5.184) < 1.5e-3 and abs(at(0.9) - 5.258) < 1.5e-3
-    assert abs(at(0.0) - OMEGA2_FOLD) < 1e-2
+    # every sampled point is a fold by brute-force bisection at its own k2
+    for i in sorted({0, len(b) // 2, len(b) - 1}):
+        ref = R.Pendulum("printed", k2=float(k2[i])).fold_bisect("Omega2", 4.5, 6.0, tol=1e-11)
+        assert abs(om[i] - ref) < 1e-7, (k2[i], om[i], ref)
+    assert np.interp(0.0, k2, om) == pytest.approx(OMEGA2_FOLD, abs=1e-6)
     for word in ("points: ", "k2: ", "Omega2: ", "stop reason: "):
         assert word in out
     assert f"points: {len(b)}" in out
@@ -398,14 +408,17 @@ def _cpu_seconds(pid: int) -> float:
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to time the interrupt")
-def test_script_ctrl_c_exits_130():
+def test_script_ctrl_c_exits_130(tmp_path):
     exe = contin_script()
-    # A fold search that takes a few CPU seconds, interrupted once the process is past its
+    # A fold curve with tiny steps (tens of seconds), interrupted once the process is past its
     # imports (measured in CPU time, so a loaded machine does not move the moment).  CasADi has
     # been seen to swallow a SIGINT that lands inside one of its calls (the run then
     # completes): one retry, at another moment, tells that apart from a CLI that ignores Ctrl-C.
-    for cpu in (1.3, 1.0):
-        p = subprocess.Popen([exe, "fold", "drillstring", "--param", "Tbd"],
+    out_file = tmp_path / "partial.csv"
+    for cpu in (2.0, 1.5):
+        p = subprocess.Popen([exe, "fold-curve", "drillstring", "--params", "k2", "Omega2",
+                              "--from", "0", "--to", "0.9", "--max-step", "1e-6",
+                              "--max-points", "100000", "--out", str(out_file)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 60
         while p.poll() is None and _cpu_seconds(p.pid) < cpu and time.monotonic() < deadline:
@@ -418,7 +431,7 @@ def test_script_ctrl_c_exits_130():
         if p.returncode != 0:
             break
     assert p.returncode == 130, err
-    assert err == "interrupted\n"
+    assert err in ("interrupted\n", f"interrupted: wrote {len(contin.load_branches(out_file)[0]) if out_file.exists() else 0} points to {out_file}\n"), err
     assert out == ""
 
 

@@ -69,8 +69,11 @@ def test_k2_effect_direction_per_convention(k2_curve):
     k2, om = k2_curve.values("k2"), k2_curve.values("Omega2")
     at = lambda v: float(np.interp(v, k2, om))
     ref = {"printed": (5.184, 5.258), "physical": (5.351, 4.873)}[k2_curve.variant]
-    assert at(-0.2) == pytest.approx(ref[0], abs=2e-3)
+    assert at(-0.2) == pytest.approx(ref[0], abs=2e-3)      # model.md's three decimals
     assert at(0.9) == pytest.approx(ref[1], abs=2e-3)
+    bisect = lambda v: Pendulum(k2_curve.variant, k2=v).fold_bisect("Omega2", 4.5, 6.0, tol=1e-11)
+    assert (at(-0.2) - at(0.0)) * (bisect(-0.2) - bisect(0.0)) > 0          # same direction
+    assert (at(0.9) - at(0.0)) * (bisect(0.9) - bisect(0.0)) > 0
 
 
 def test_j1_curves_match_closed_form(j1_curve):

@@ -134,7 +134,7 @@ def check_fold(conv: str, p: dict, where: float) -> None:
     assert abs(fold.value - ref) < 1e-7, (fold.value, ref)
     # the cycle exists on the side the simulation says, and stops existing at the fold
     side = -1 if sticks[changes[0]] else 1
-    assert fold.side in (0, side)
+    assert fold.side == side
 
 
 @pytest.mark.parametrize("conv", CONVS)

@@ -202,7 +202,7 @@ def test_fixed_point_and_eigenvalues(conv, k2, branches):
         assert np.allclose(np.sort_complex(got), np.sort_complex(ev), rtol=1e-10, atol=1e-12)
         # characteristic polynomial l^2 + c1/J1 l + T'/J1 (same in both conventions)
         p = sim.p
-        assert np.allclose(np.real(np.sum(got)), -p["c1"] / p["J1"], rtol=1e-12)
+        assert np.real(np.sum(got)) == pytest.approx(-p["c1"] / p["J1"], rel=1e-12)
         assert np.real(np.prod(got)) == pytest.approx(sim.dtorque(fp[0]) / p["J1"], rel=1e-12)
         assert b.stable[i] == bool(np.all(ev.real < 0))
 
