@@ -214,6 +214,11 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 border = _fix(n_u + j, bd)
             try:
                 zl, itl, _, Ml = newton(system, z0, border, opts.locate_tol, 4 * opts.max_newton)
+                # the located point must lie within the step it was found in (not on
+                # another zero or another branch)
+                along = float(t @ ((zl - y) / s))
+                if not (-0.1 * ds <= along <= 1.1 * ds and np.linalg.norm((zl - z0) / s) <= 2 * ds):
+                    raise ConvergenceError("located outside the step")
             except ConvergenceError:
                 zl, itl = z0, -1  # the interpolated point, reported as such
                 Ml = mons[-1] + frac * (Mz - mons[-1])
