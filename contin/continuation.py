@@ -24,6 +24,7 @@ from .flow import IntegrationOptions
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
+from .problems.base import CHUNK
 from .summary import hermite_extrema
 from .system import System
 
@@ -176,28 +177,38 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     Y = np.array(tr.Y)
     U = Y[:, : system.n_u]
     P = np.array([system.params(y) for y in Y])
-    X, t, G, Gd, S, H = prob.batch_pointdata(U, P)
     npts = len(Y)
-    ncol = X.shape[1] // npts
-    nS = S.shape[1] // npts
-    # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
     nobs = len(prob.observable_names)
-    G3 = G.reshape(nobs, npts, ncol)
-    Gd3 = Gd.reshape(nobs, npts, ncol)
-    t3 = t.reshape(1, npts, ncol)
-    hi = np.full((nobs, npts), -np.inf)
-    lo = np.full((nobs, npts), np.inf)
-    c = 0
-    for k in prob.segment_samples:
-        h_, l_ = hermite_extrema(t3[..., c:c + k], G3[..., c:c + k], Gd3[..., c:c + k])
-        hi, lo = np.maximum(hi, h_), np.minimum(lo, l_)
-        c += k
+    hi, lo, start, Hmin, stable, M = [], [], [], [], [], []
+    # point data in blocks, so that memory does not grow with the samples of long branches
+    for a in range(0, npts, 4 * CHUNK):
+        X, t, G, Gd, S, H = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK])
+        n = min(npts - a, 4 * CHUNK)
+        ncol = X.shape[1] // n
+        nS = S.shape[1] // n
+        # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
+        G3 = G.reshape(nobs, n, ncol)
+        Gd3 = Gd.reshape(nobs, n, ncol)
+        t3 = t.reshape(1, n, ncol)
+        h = np.full((nobs, n), -np.inf)
+        l = np.full((nobs, n), np.inf)
+        c = 0
+        for k in prob.segment_samples:
+            h_, l_ = hermite_extrema(t3[..., c:c + k], G3[..., c:c + k], Gd3[..., c:c + k])
+            h, l = np.maximum(h, h_), np.minimum(l, l_)
+            c += k
+        hi.append(h)
+        lo.append(l)
+        start.append(G3[:, :, 0])
+        st, mu = prob.stabilities(S.reshape(S.shape[0], n, nS).transpose(1, 0, 2))
+        stable.append(st)
+        M.append(mu)
+        Hmin.append(H.reshape(H.shape[0], n, -1).min(axis=(0, 2)) if H.size else np.ones(n))
+    hi, lo, start = np.hstack(hi), np.hstack(lo), np.hstack(start)
+    stable, M, Hmin = np.concatenate(stable), np.vstack(M), np.concatenate(Hmin)
     summaries: dict[str, list[float]] = {}
-    nrow = S.shape[0]
-    stable, M = prob.stabilities(S.reshape(nrow, npts, nS).transpose(1, 0, 2))
     stop_reason = tr.stop_reason
     # virtual points (a guard crossed inside a segment): keep the run around the seed
-    Hmin = H.reshape(H.shape[0], npts, -1).min(axis=(0, 2)) if H.size else np.ones(npts)
     bad = np.nonzero(Hmin < -1e-8)[0]
     first = int(bad[bad < seed].max()) + 1 if np.any(bad < seed) else 0
     keep = int(bad[bad >= seed].min()) if np.any(bad >= seed) else npts
@@ -206,7 +217,7 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
         for j, name in enumerate(prob.observable_names):
             sc[f"{name}_max"] = float(hi[j, i])
             sc[f"{name}_min"] = float(lo[j, i])
-            sc[f"{name}_start"] = float(G3[j, i, 0])
+            sc[f"{name}_start"] = float(start[j, i])
         for key, v in sc.items():
             summaries.setdefault(key, []).append(v)
     labels = [""] * npts
