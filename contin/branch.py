@@ -259,6 +259,46 @@ class Branch:
     def point_summary(self, i: int) -> dict[str, float]:
         return {k: float(v[i]) for k, v in self.summaries.items()}
 
+    def plot(self, y: str | None = None, ax=None, **style):
+        """Draw the branch with matplotlib and return the axes.
+
+        A one-parameter branch is drawn as summary ``y`` (default: the first
+        ``*_max`` summary, e.g. ``bit_speed_max``) against its parameter, solid where
+        stable and dashed where unstable; a curve in two parameters (a fold curve)
+        as its second free parameter against the first.  Special points are marked
+        and labelled.  ``style`` goes to ``ax.plot``.
+        """
+        import matplotlib.pyplot as plt
+
+        if ax is None:
+            ax = plt.gca()
+        x = self.values(self.free[0])
+        if len(self.free) > 1 and y is None:
+            yv, ylabel = self.values(self.free[1]), self.free[1]
+        else:
+            if y is None:
+                y = next((k for k in self.summaries if k.endswith("_max")), next(iter(self.summaries)))
+            yv, ylabel = (self.values(y), y) if y in self.parameter_names else (self.summary(y), y)
+        line = None
+        runs = np.split(np.arange(len(self)), np.nonzero(np.diff(self.stable.astype(int)))[0] + 1)
+        for run in runs:
+            if not len(run):
+                continue
+            idx = np.arange(max(run[0] - 1, 0), run[-1] + 1)    # overlap so the line is joined
+            kw = dict(style)
+            kw.setdefault("linestyle", "-" if self.stable[run[0]] else "--")
+            if line is not None:
+                kw.setdefault("color", line.get_color())
+            else:
+                kw.setdefault("label", f"{self.object} ({self.variant})" if self.variant else self.object)
+            (line,) = ax.plot(x[idx], yv[idx], **kw)
+        for sp in self.special:
+            ax.plot(x[sp.index], yv[sp.index], "o", mfc="white", color=line.get_color() if line else None)
+            ax.annotate(sp.label, (x[sp.index], yv[sp.index]), textcoords="offset points", xytext=(4, 4))
+        ax.set_xlabel(self.free[0])
+        ax.set_ylabel(ylabel)
+        return ax
+
     def orbit(self, i: int, model=None, integration=None) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """The orbit of point ``i``: per segment ``(mode, t, X)`` with ``X`` of shape
         (n_states, samples) and ``t`` the time from the orbit's start (s).

@@ -175,3 +175,25 @@ def test_fold_curve_passes_turning_points():
         sim = Pendulum("printed", k2=k2[i], Omega2=5.0)
         assert abs(sim.first_minimum()[1]) < 1e-9
     assert k2[0] * k2[-1] < 0 or abs(k2[0] - k2[-1]) > 1.0
+
+
+def test_branches_and_curves_plot(tmp_path, k2_curve):
+    """Branch.plot draws one-parameter branches (stable solid, unstable dashed) and curves."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    m = drillstring.pendulum(convention=k2_curve.variant)
+    br = continuation.follow(m, "Omega2", 4.0, 6.0)
+    fig, (a, b) = plt.subplots(1, 2)
+    for name in ("fixed-point", "stick-slip", "unstable"):
+        br[name].plot(ax=a)
+    styles = {ln.get_label(): ln.get_linestyle() for ln in a.get_lines() if not ln.get_label().startswith("_")}
+    assert styles[f"stick-slip ({k2_curve.variant})"] == "-"
+    assert styles[f"unstable ({k2_curve.variant})"] == "--"
+    k2_curve.plot(ax=b)
+    xs = np.concatenate([ln.get_xdata() for ln in b.get_lines()])
+    assert xs.min() == pytest.approx(-0.5) and xs.max() == pytest.approx(3.0)
+    assert b.get_ylabel() == "Omega2"
+    fig.savefig(tmp_path / "plot.png")
+    plt.close(fig)
+    assert (tmp_path / "plot.png").stat().st_size > 1000
