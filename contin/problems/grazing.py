@@ -54,7 +54,7 @@ class Grazing(Problem):
         jac = ca.Function("fx", [m.x, p], [ca.jacobian(m.modes[obj.mode].field, m.x)])
         # positive before the start point reaches `limit` (crossed in its declared direction)
         before = -m.surfaces[obj.limit].direction * hl(x0, p)
-        M = ca.vertcat(before, T, resolution_monitor(jac, x0, T, p, self.opts))
+        M = [before, T, resolution_monitor(jac, x0, T, p, self.opts)]
         self.unknown_names = [f"{s}0[{obj.mode}]" for s in m.state_names] + [f"T[{obj.mode}]"]
         self.monitors = [
             Monitor(f"limit[{obj.limit}]", obj.limit_label, True, "non-smooth",
@@ -64,6 +64,18 @@ class Grazing(Problem):
             Monitor(f"resolution[{obj.mode}]", "resolution", True, "numerical",
                     f"segment {obj.mode} too long for {self.opts.steps} steps"),
         ]
+        # the modes that leave through `limit` (e.g. stick -> release): at the start point
+        # their flow must cross `limit` in its declared direction, else meeting `limit`
+        # there is no release (e.g. beyond the peak of a softening spring's torque)
+        lim = m.surfaces[obj.limit]
+        for src, tr in m.transitions.items():
+            if tr.surface == obj.limit:
+                rate = ca.Function("rate", [m.x, p], [ca.jtimes(lim.guard, m.x, m.modes[src].field)])
+                M.append(lim.direction * rate(x0, p))
+                self.monitors.append(Monitor(
+                    f"transversality[{src}->{obj.limit}]", lim.tangency_label, True, "existence",
+                    f"the flow of {src} at the start point no longer crosses {obj.limit}"))
+        M = ca.vertcat(*M)
         pts = dense_flow(field, x0, T, p, self.opts)
         nd = len(pts) - 1
         ex = Expressions(F=F, M=M, orbit=[ca.horzcat(*pts)],
