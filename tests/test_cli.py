@@ -9,7 +9,6 @@ import csv
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -23,6 +22,7 @@ from contin import cli
 
 import numpy as np
 
+from script_helpers import contin_script, cpu_seconds
 import reference         # the independent closed form and simulator (tests/reference.py)
 
 R = reference
@@ -42,16 +42,6 @@ def run(capsys, *argv):
 def assert_one_line(err: str) -> None:
     assert err.endswith("\n") and err.count("\n") == 1, repr(err)
     assert "Traceback" not in err
-
-
-def contin_script() -> str:
-    exe = Path(sys.executable).with_name("contin")
-    if exe.exists():
-        return str(exe)
-    found = shutil.which("contin")
-    if not found:
-        pytest.skip("the contin script is not installed (pip install -e .)")
-    return found
 
 
 # ---------------------------------------------------------------------- fold
@@ -402,11 +392,6 @@ def test_script_fold_json_and_bad_input():
     assert p.returncode == 0 and p.stdout.strip() == f"contin {contin.__version__}"
 
 
-def _cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")   # utime + stime
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to time the interrupt")
 def test_script_ctrl_c_exits_130(tmp_path):
     exe = contin_script()
@@ -421,7 +406,7 @@ def test_script_ctrl_c_exits_130(tmp_path):
                               "--max-points", "100000", "--out", str(out_file)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + 60
-        while p.poll() is None and _cpu_seconds(p.pid) < cpu and time.monotonic() < deadline:
+        while p.poll() is None and cpu_seconds(p.pid) < cpu and time.monotonic() < deadline:
             time.sleep(0.02)
         if p.poll() is not None:
             p.communicate()

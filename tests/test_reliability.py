@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import io
 import os
-import shutil
 import signal
 import stat
 import subprocess
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from script_helpers import contin_script, cpu_seconds
 import reference as R
 from contin import (Branch, ContinuationOptions, ConvergenceError, cli, continuation,
                     load_branches, pseudo_arclength as pal, save_branches)
@@ -477,21 +477,6 @@ def test_branch_seeded_between_stops_after_ctrl_c(failing):
     assert fn.calls - fn.ok <= 5, b.stop_reason       # the other direction was not traced
 
 
-def contin_script() -> str:
-    exe = Path(sys.executable).with_name("contin")
-    if exe.exists():
-        return str(exe)
-    found = shutil.which("contin")
-    if not found:
-        pytest.skip("the contin script is not installed (pip install -e .)")
-    return found
-
-
-def _cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def _interrupt(argv, cpu: float, presses: int = 1):
     """Run the script; once it has used ``cpu`` CPU seconds press Ctrl-C ``presses`` times
     (0.2 s apart).  If it is still running 60 s later (CasADi has been seen to swallow a
@@ -500,7 +485,7 @@ def _interrupt(argv, cpu: float, presses: int = 1):
     p = subprocess.Popen([contin_script()] + [str(a) for a in argv], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.monotonic() + 60
-    while p.poll() is None and _cpu_seconds(p.pid) < cpu and time.monotonic() < deadline:
+    while p.poll() is None and cpu_seconds(p.pid) < cpu and time.monotonic() < deadline:
         time.sleep(0.02)
     for k in range(presses):
         if p.poll() is None:
