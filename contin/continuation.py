@@ -107,10 +107,9 @@ def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
     while True:
         system = System(prob, values, free, pinned, spans)
         try:
-            y0, _ = pal.solve_at(system, system.pack(u), opts)
+            y0, _, M = pal.solve_at(system, system.pack(u), opts)
         except ConvergenceError as e:
             raise NoSolution(f"no {prob.obj_name} found at {where} ({e})") from None
-        _, _, M, _ = system.evaluate(y0)
         coarse = [mon for mon, v in zip(system.monitors, M) if mon.kind == "numerical" and not v > 0]
         finer = prob.opts.refined()
         if coarse and finer is not None:
@@ -129,7 +128,7 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
     """Trace from ``y0``; where a segment outgrows its integration steps, rebuild the
     problem with twice the steps and go on from the last resolved point."""
     tr = pal.trace(system, y0, direction, limits, opts)
-    while tr.events and tr.events[-1].label == "resolution" and not tr.stop_reason.startswith("interrupted"):
+    while tr.events and tr.events[-1].label == "resolution" and not _was_interrupted(tr):
         finer = system.problem.opts.refined()
         if finer is None or len(tr.Y) < 2:
             break
@@ -139,7 +138,7 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
                      system.spans)
         new.scale = system.scale.copy()     # same arclength units as the coarse piece
         try:
-            y1, _ = pal.solve_at(new, last, opts)
+            y1, _, _ = pal.solve_at(new, last, opts)
         except ConvergenceError:
             break
         rest = pal.trace(new, y1, direction, limits, opts, along=tr.tangent)
@@ -364,7 +363,6 @@ def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | No
         if not cycles:
             raise ParameterError(f"model {model.name} declares no cycle object")
         obj = cycles[0]
-    q = model.parameters[param]
     base = model.values[param]
     lo, hi = _interval(model, param, bounds, "locate_fold")
     reasons = []
@@ -436,7 +434,6 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
     if fold.monitor not in names:
         raise OptionError(f"fold_curve: {fold.monitor!r} is not a test function of {fold.object}")
     values = model.validate(fold.parameters)
-    q = model.parameters[param]
     base = values[param]
     lo, hi = _interval(model, param, bounds, "fold_curve")
     try:

@@ -257,10 +257,13 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         y, t = z, t_new
 
 
-def solve_at(system: System, y0: np.ndarray, opts: ContinuationOptions) -> tuple[np.ndarray, int]:
-    """Newton's method with the free parameters held at their values in ``y0``."""
+def solve_at(system: System, y0: np.ndarray,
+             opts: ContinuationOptions) -> tuple[np.ndarray, int, np.ndarray]:
+    """Newton's method with the free parameters held at their values in ``y0``.
+    Returns the solution, the iterations and the monitors (see :func:`newton`)."""
     k = system.n_u
     if system.dim - system.n_eq != 1:
         raise ValueError("solve_at needs exactly one free unknown more than equations")
-    return newton(system, y0, _fix(k, y0[k]), opts.newton_tol, 4 * opts.max_newton)[:2]
+    z, it, _, M = newton(system, y0, _fix(k, y0[k]), opts.newton_tol, 4 * opts.max_newton)
+    return z, it, M
 
