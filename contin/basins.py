@@ -3,7 +3,7 @@
 Everything comes from the model declaration: the vector field of every mode
 (``model.modes[...].field``), the guard and crossing direction of every
 switching surface (``model.surfaces``) and the transitions with their reset
-maps (``model.transitions``).  From these, one CasADi ``SX`` function per mode
+maps (``model.exits(mode)``: every exit of a mode is watched).  From these, one CasADi ``SX`` function per mode
 is built -- a classical Runge-Kutta (RK4) step together with the exit guard and
 its time derivative at both ends of the step -- and evaluated over all the
 points of a grid at once.
@@ -259,7 +259,8 @@ class Batch:
 
 
 class _ModeStep:
-    """RK4 step of one mode with its exit guard, as vectorised CasADi functions."""
+    """RK4 step of one mode with the guards of all its exits, as vectorised CasADi
+    functions (every exit of the mode is watched: ``model.exits``)."""
 
     def __init__(self, model: HybridModel, mode: str, backend: str):
         x, p = model.x, model.psym
@@ -272,21 +273,25 @@ class _ModeStep:
         x1 = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         f1 = f(x1, p)
         outs = [x1, k1, f1]
-        tr = model.transitions.get(mode)
-        self.surface = None
-        self.target = None
-        self.reset = None
-        if tr is not None:
+        self.surfaces: list[str] = []
+        self.targets: list[str] = []
+        self.resets: list[Vectorised] = []
+        for tr in model.exits(mode):
             surf = model.surfaces[tr.surface]
+            if surf.where is not None:
+                raise ModelError(f"basins: surface {surf.name} is restricted by a where-condition, "
+                                 f"which the batch integrator does not handle; use "
+                                 f"contin.simulate.hybrid for such models")
             # q > 0 before a crossing in the declared direction, q <= 0 after it
             q = -surf.direction * surf.guard
             gq = ca.Function("gq", [x, p], [q, ca.gradient(q, x)])
             q0, g0 = gq(x, p)
             q1, g1 = gq(x1, p)
             outs += [q0, ca.dot(g0, k1), q1, ca.dot(g1, f1)]
-            self.surface = tr.surface
-            self.target = tr.target
-            self.reset = Vectorised(ca.Function(f"reset_{mode}", [x, p], [tr.reset]), backend)
+            self.surfaces.append(tr.surface)
+            self.targets.append(tr.target)
+            self.resets.append(Vectorised(ca.Function(f"reset_{mode}_{tr.surface}", [x, p],
+                                                      [tr.reset]), backend))
         self.step = Vectorised(ca.Function(f"rk4_{mode}", [x, p, h], outs), backend)
 
 
@@ -436,7 +441,7 @@ def integrate(model: HybridModel, x0, t_end: float, dt: float, mode0: str | Sequ
             raise OptionError(f"integrate: mode0 must name one mode per point ({N} points)")
     steps = _mode_steps(model, backend)
     info = [steps[m] for m in modes]
-    target = [modes.index(s.target) if s.target is not None else -1 for s in info]
+    targets = [[modes.index(t) for t in s.targets] for s in info]
     for name in stop_on_entry:
         if name not in modes:
             raise ModelError(f"unknown mode {name!r} in stop_on_entry; modes: {', '.join(modes)}")
@@ -492,17 +497,23 @@ def integrate(model: HybridModel, x0, t_end: float, dt: float, mode0: str | Sequ
                 n_here = x1.shape[1]
                 hit = np.zeros(n_here, bool)
                 th = None
-                if st.surface is not None:
-                    q0, a0, q1, a1 = out[3][0], out[4][0], out[5][0], out[6][0]
+                exit_of = None
+                for e in range(len(st.surfaces)):
+                    q0, a0, q1, a1 = (out[3 + 4 * e + j][0] for j in range(4))
                     # the cubic stays above min(q0, q1) - 4/27 (|h q0'| + |h q1'|): only
                     # points below that bound can cross within the step
                     cand = np.flatnonzero(np.minimum(q0, q1) - (4.0 / 27.0) * hs *
                                           (np.abs(a0) + np.abs(a1)) <= 0)
                     if cand.size:
                         hc, tc = _crossings(q0[cand], a0[cand], q1[cand], a1[cand], hs[cand])
-                        hit[cand] = hc
-                        th = np.zeros(n_here)
-                        th[cand] = tc
+                        if th is None:
+                            th = np.full(n_here, np.inf)
+                            exit_of = np.full(n_here, -1)
+                        first_here = hc & (tc < th[cand])     # the earliest exit wins
+                        sel = cand[first_here]
+                        th[sel] = tc[first_here]
+                        exit_of[sel] = e
+                        hit[sel] = True
                 if isinstance(pos, slice):
                     if not hit.any():          # every active point, no crossing: the common case
                         Xa = x1
@@ -530,27 +541,33 @@ def integrate(model: HybridModel, x0, t_end: float, dt: float, mode0: str | Sequ
                     hh = hs[hit]
                     b00, b10, b01, b11 = _hermite_basis(t_)
                     xc = b00 * xs[:, hit] + b10 * hh * f0[:, hit] + b01 * x1[:, hit] + b11 * hh * f1[:, hit]
-                    xr = st.reset(xc, pv)[0]
-                    tgt = target[k]
+                    ex = exit_of[hit]
+                    xr = np.empty_like(xc)
+                    tgt = np.empty(ex.size, int)
+                    for e in np.unique(ex):
+                        sel = ex == e
+                        xr[:, sel] = st.resets[e](xc[:, sel], pv)[0]
+                        tgt[sel] = targets[k][e]
                     Ta[ph] += t_ * hh
                     Xa[:, ph] = xr
                     Ma[ph] = tgt
                     newly = ~entered[tgt, jj]
-                    first[tgt, jj[newly]] = Ta[ph][newly]
+                    first[tgt[newly], jj[newly]] = Ta[ph][newly]
                     entered[tgt, jj] = True
                     events[jj] += 1
                     r = (1.0 - t_) * hh
                     r[r <= 1e-12 * h] = 0.0
-                    if halt[tgt]:
-                        r[:] = 0.0
+                    stop_now = halt[tgt]
+                    if stop_now.any():
+                        r[stop_now] = 0.0
                         if done is None:
                             done = np.zeros(ia.size, bool)
-                        done[ph] = True
+                        done[ph[stop_now]] = True
                     rem[ph] = r
                     if rec is not None:
                         for c, i in enumerate(ph):
-                            rec[ia[i]].append((Ta[i], k, xc[:, c].copy(), st.surface))
-                            rec[ia[i]].append((Ta[i], tgt, xr[:, c].copy(), None))
+                            rec[ia[i]].append((Ta[i], k, xc[:, c].copy(), st.surfaces[ex[c]]))
+                            rec[ia[i]].append((Ta[i], int(tgt[c]), xr[:, c].copy(), None))
                 live = rem > 0
                 nlive = int(np.count_nonzero(live))
         left = rem > 0

@@ -85,10 +85,16 @@ class SpecialPoint:
         return self.summary.get("period", math.nan)
 
     @property
+    def segment_times(self) -> dict[str, float]:
+        """Duration (s) of each segment of the orbit, by segment label (the mode's name,
+        or ``mode.k`` for a mode that appears several times)."""
+        return {k[5:]: v for k, v in self.summary.items() if k.startswith("time:")}
+
+    @property
     def slip_time(self) -> float:
-        """Duration of the first segment (s)."""
-        keys = [k for k in self.summary if k.startswith("time:")]
-        return self.summary[keys[0]] if keys else math.nan
+        """Duration (s) of the segment labelled ``slip`` (the drill-string's slip phase);
+        NaN for orbits without one (see :attr:`segment_times`)."""
+        return self.summary.get("time:slip", math.nan)
 
 
 def _umask() -> int:

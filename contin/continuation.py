@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
@@ -20,7 +21,7 @@ import numpy as np
 from . import pseudo_arclength as pal
 from .branch import Branch, SpecialPoint
 from .errors import ConvergenceError, NoSolution, OptionError, ParameterError
-from .flow import IntegrationOptions
+from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
@@ -29,21 +30,26 @@ from .summary import hermite_extrema
 from .system import System
 
 _KINDS = {FixedPointObject: FixedPoint, CycleObject: Cycle, GrazingObject: Grazing}
+#: One computation at a time per process: the problems' compiled functions evaluate into
+#: shared buffers (threads calling the front door are serialised, not corrupted)
+_LOCK = threading.RLock()
 #: values tried between start and stop when the object exists at neither
 SCAN = 8
 _PROBLEMS: dict[tuple, Problem] = {}
 
 
-def problem(model: HybridModel, obj: str, integration: IntegrationOptions | None = None) -> Problem:
-    """The (cached) problem of object ``obj`` of ``model``."""
+def problem(model: HybridModel, obj: str, integration: IntegrationOptions | None = None,
+            plan: tuple[SegmentPlan, ...] | None = None) -> Problem:
+    """The (cached) problem of object ``obj`` of ``model`` (with the segments integrated
+    as ``plan`` says; default: ``integration.steps`` explicit steps each)."""
     integration = integration or IntegrationOptions()
-    if obj not in model.objects:
+    if not isinstance(obj, str) or obj not in model.objects:
         raise ParameterError(f"unknown object {obj!r} for model {model.name}; "
                              f"known: {', '.join(model.objects)}")
-    key = (model.fingerprint(), obj, integration.key())
+    key = (model.fingerprint(), obj, integration.key(), plan)
     if key not in _PROBLEMS:
         decl = model.objects[obj]
-        _PROBLEMS[key] = _KINDS[type(decl)](model, obj, integration)
+        _PROBLEMS[key] = _KINDS[type(decl)](model, obj, integration, plan)
     prob = _PROBLEMS[key]
     if prob.model is not model:
         # same equations, other base values: share the compiled functions
@@ -93,69 +99,133 @@ def _options(options, integration) -> tuple[ContinuationOptions, IntegrationOpti
     return options or ContinuationOptions(), integration
 
 
+def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Problem | None:
+    """A problem whose segment plans meet the integration tolerance at ``(u, p)``
+    (``X``: the kernel's extra outputs there), or None if ``prob`` already does.
+
+    A segment above the tolerance gets more steps, by the estimate's order
+    (at least 1.5 times, at most 8 times as many); an explicit segment whose step is
+    beyond the explicit rule's stability (``IntegrationOptions.resolution``) switches to
+    the semi-implicit scheme.  Raises NoSolution where a segment would need more than
+    ``IntegrationOptions.max_steps``.
+    """
+    opts = prob.opts
+    err = prob.errors(X)
+    if np.all(err <= opts.tolerance):
+        return None
+    z = prob.stiffness(u, p)
+    plans = list(prob.plan)
+    for i, e in enumerate(err):
+        if e <= opts.tolerance:
+            continue
+        pl = plans[i]
+        if pl.scheme == EXPLICIT and not z[i] <= opts.resolution:
+            plans[i] = SegmentPlan(pl.steps, STIFF)
+            continue
+        order = opts.order if pl.scheme == EXPLICIT else 2 * len(opts.stiff_sequence) - 2
+        grow = (e / (opts.tolerance / 8)) ** (1.0 / order) if np.isfinite(e) else 8.0
+        steps = int(math.ceil(pl.steps * min(8.0, max(1.5, grow))))
+        if steps > opts.max_steps:
+            if pl.scheme == EXPLICIT:
+                plans[i] = SegmentPlan(pl.steps, STIFF)
+                continue
+            raise NoSolution(
+                f"segment {prob.segment_labels[i]} of {prob.obj_name} needs more than "
+                f"IntegrationOptions.max_steps={opts.max_steps} steps for the tolerance "
+                f"{opts.tolerance:g} (error estimate {e:.3g} with {pl.steps}); raise max_steps "
+                f"or the tolerance")
+        plans[i] = SegmentPlan(steps, pl.scheme)
+    return problem(prob.model, prob.obj_name, opts, tuple(plans))
+
+
+#: Most successive refinements of the integration at one point.
+REFINEMENTS = 8
+
+
 def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
            opts: ContinuationOptions, pinned: Sequence[int] = (),
            u0: np.ndarray | None = None,
            spans: Mapping[str, float] | None = None) -> tuple[System, np.ndarray]:
     """The object at ``values`` by Newton's method from its guess (or ``u0``), with the
-    integration refined until every segment is resolved.
+    integration refined until every segment meets the tolerance.
 
     Raises NoSolution if Newton fails or the solution is virtual (a terminal monitor
-    not positive)."""
+    not positive, or a watched surface or condition crossed inside a segment)."""
     where = ", ".join(f"{n}={values[n]:.10g}" for n in free)
     u = prob.guess(values) if u0 is None else np.asarray(u0, float)
-    while True:
+    solved = False
+    for _ in range(2 * REFINEMENTS + 1):
         system = System(prob, values, free, pinned, spans)
+        if solved:
+            y0, X = system.pack(u), None
+        else:
+            # plan the integration at the guess first (a stiff segment would not even
+            # evaluate with the default explicit steps), then at the solution
+            y0 = system.pack(u)
+            X = system.evaluate(y0)[4]
+            finer = planned(prob, u, system.params(y0), X)
+            if finer is not None:
+                prob = finer
+                continue
         try:
-            y0, _, M = pal.solve_at(system, system.pack(u), opts)
+            y0, _, M, X = pal.solve_at(system, y0, opts)
         except ConvergenceError as e:
             raise NoSolution(f"no {prob.obj_name} found at {where} ({e})") from None
-        coarse = [mon for mon, v in zip(system.monitors, M) if mon.kind == "numerical" and not v > 0]
-        finer = prob.opts.refined()
-        if coarse and finer is not None:
-            prob = problem(prob.model, prob.obj_name, finer)
-            u = y0[: system.n_u]
-            continue
-        for mon, v in zip(system.monitors, M):
-            if mon.terminal and not v > 0:
-                raise NoSolution(f"no {prob.obj_name} at {where}: the solution found is virtual "
-                                 f"({mon.message})")
-        return system, y0
+        solved = True
+        finer = planned(prob, y0[: system.n_u], system.params(y0), X)
+        if finer is None:
+            break
+        prob, u = finer, y0[: system.n_u]
+    else:
+        raise NoSolution(f"no {prob.obj_name} at {where}: the integration does not meet its "
+                         f"tolerance after {REFINEMENTS} refinements (IntegrationOptions.tolerance)")
+    for mon, v in zip(system.monitors, M):
+        if mon.terminal and not v > 0:
+            raise NoSolution(f"no {prob.obj_name} at {where}: the solution found is virtual "
+                             f"({mon.message})")
+    for w, v in zip(prob.watches, pal.watch_values(system, X)):
+        if not v > 0:
+            raise NoSolution(f"no {prob.obj_name} at {where}: the solution found is virtual "
+                             f"({w.message})")
+    return system, y0
 
 
 def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[float, float]],
          opts: ContinuationOptions) -> tuple[System, pal.Trace]:
-    """Trace from ``y0``; where a segment outgrows its integration steps, rebuild the
-    problem with twice the steps and go on from the last resolved point."""
+    """Trace from ``y0``; where a segment's error estimate exceeds the tolerance, rebuild
+    the problem with the segments re-planned and go on from that point."""
     tr = pal.trace(system, y0, direction, limits, opts)
-    while tr.events and tr.events[-1].label == "resolution" and not _was_interrupted(tr):
-        finer = system.problem.opts.refined()
-        if finer is None or len(tr.Y) < 2:
+    for _ in range(4 * REFINEMENTS):
+        if tr.stop_kind != "accuracy":
             break
-        prob = problem(system.model, system.problem.obj_name, finer)
-        last = tr.Y[-2]
-        new = System(prob, system.model.pdict(system.params(last)), system.free, system.pinned,
+        z = tr.refine_at
+        _, _, _, _, X = system.evaluate(z)
+        try:
+            finer = planned(system.problem, z[: system.n_u], system.params(z), X)
+        except NoSolution as e:
+            tr.stop_reason = str(e)
+            break
+        if finer is None:
+            finer = system.problem
+        new = System(finer, system.model.pdict(system.params(z)), system.free, system.pinned,
                      system.spans)
         new.scale = system.scale.copy()     # same arclength units as the coarse piece
         try:
-            y1, _, _ = pal.solve_at(new, last, opts)
+            y1, _, _, _ = pal.solve_at(new, z, opts)
         except ConvergenceError:
+            tr.stop_reason += " (re-planned integration did not converge there)"
             break
         rest = pal.trace(new, y1, direction, limits, opts, along=tr.tangent)
-        n = len(tr.Y) - 2          # points kept from the coarse piece
-        events = [e for e in tr.events[:-1] if e.index <= n] + \
-                 [dataclasses.replace(e, index=e.index + n) for e in rest.events]
-        tr = pal.Trace(tr.Y[:n] + rest.Y, tr.newton_iterations[:n] + rest.newton_iterations,
-                       events, rest.stop_reason, rest.tangent)
+        n = len(tr.Y)
+        events = tr.events + [dataclasses.replace(e, index=e.index + n) for e in rest.events]
+        tr = pal.Trace(tr.Y + rest.Y, tr.newton_iterations + rest.newton_iterations,
+                       events, rest.stop_reason, rest.tangent, rest.stop_kind, rest.refine_at)
         system = new
-    if tr.events and tr.events[-1].label == "resolution":
-        tr.stop_reason += (f" (the orbit approaches an equilibrium, or needs more than "
-                           f"IntegrationOptions.max_steps={system.problem.opts.max_steps} steps)")
     return system, tr
 
 
 def _was_interrupted(tr: pal.Trace) -> bool:
-    return tr.stop_reason.startswith("interrupted")
+    return tr.stop_kind == "interrupted"
 
 
 def _join(back: pal.Trace, ahead: pal.Trace) -> pal.Trace:
@@ -164,10 +234,16 @@ def _join(back: pal.Trace, ahead: pal.Trace) -> pal.Trace:
     n = len(back.Y)
     events = [dataclasses.replace(e, index=n - 1 - e.index) for e in back.events] + \
              [dataclasses.replace(e, index=e.index + n - 1) for e in ahead.events]
+    kind = "interrupted" if "interrupted" in (back.stop_kind, ahead.stop_kind) else ahead.stop_kind
     return pal.Trace(back.Y[::-1] + ahead.Y[1:],
                      back.newton_iterations[::-1] + ahead.newton_iterations[1:],
                      sorted(events, key=lambda e: e.index),
-                     f"low end: {back.stop_reason}; high end: {ahead.stop_reason}")
+                     f"low end: {back.stop_reason}; high end: {ahead.stop_reason}", stop_kind=kind)
+
+
+def _work(system: System) -> int:
+    """Total macro steps of a system's problem (the most finely integrated serves point data)."""
+    return sum(pl.steps * (2 if pl.scheme == STIFF else 1) for pl in system.problem.plan)
 
 
 def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
@@ -178,10 +254,10 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     P = np.array([system.params(y) for y in Y])
     npts = len(Y)
     nobs = len(prob.observable_names)
-    hi, lo, start, Hmin, stable, M = [], [], [], [], [], []
+    hi, lo, start, Hmin, stable, M, E = [], [], [], [], [], [], []
     # point data in blocks, so that memory does not grow with the samples of long branches
     for a in range(0, npts, 4 * CHUNK):
-        X, t, G, Gd, S, H = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK])
+        X, t, G, Gd, S, H, Ek = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK])
         n = min(npts - a, 4 * CHUNK)
         ncol = X.shape[1] // n
         nS = S.shape[1] // n
@@ -202,9 +278,12 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
         st, mu = prob.stabilities(S.reshape(S.shape[0], n, nS).transpose(1, 0, 2))
         stable.append(st)
         M.append(mu)
-        Hmin.append(H.reshape(H.shape[0], n, -1).min(axis=(0, 2)) if H.size else np.ones(n))
+        # every watch (surfaces, conditions) inside every segment, at the dense samples
+        Hmin.append(prob.watch_minima(H, dense=True)[0].min(axis=0) if prob.watches else np.ones(n))
+        E.append(Ek.reshape(Ek.shape[0], n))
     hi, lo, start = np.hstack(hi), np.hstack(lo), np.hstack(start)
     stable, M, Hmin = np.concatenate(stable), np.vstack(M), np.concatenate(Hmin)
+    E = np.hstack(E)
     summaries: dict[str, list[float]] = {}
     stop_reason = tr.stop_reason
     # virtual points (a guard crossed inside a segment): keep the run around the seed
@@ -213,6 +292,8 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     keep = int(bad[bad >= seed].min()) if np.any(bad >= seed) else npts
     for i in range(npts):
         sc = prob.scalars(U[i])
+        for j, label in enumerate(prob.segment_labels):
+            sc[f"error:{label}"] = float(E[j, i])
         for j, name in enumerate(prob.observable_names):
             sc[f"{name}_max"] = float(hi[j, i])
             sc[f"{name}_min"] = float(lo[j, i])
@@ -245,7 +326,10 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
 def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
            stop: float | None = None, options: ContinuationOptions | None = None,
            integration: IntegrationOptions | None = None) -> Branch:
-    return _branch(model, obj, param, start, stop, options, integration)
+    """Follow object ``obj`` in parameter ``param`` from ``start`` towards ``stop``
+    (see :func:`_branch`)."""
+    with _LOCK:
+        return _branch(model, obj, param, start, stop, options, integration)
 
 
 def _branch(model: HybridModel, obj: str, param: str, start: float | None = None,
@@ -304,13 +388,15 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
     if k < 2:
         return _make_branch(*_run(system, y0, direction, [(lo, hi)], options))
     back_system, back = _run(system, y0, -direction, [(lo, hi)], options)
-    if _was_interrupted(back) or (until and any(e.label == until for e in back.events)):
+    if _was_interrupted(back) or (until and any(
+            e.label == until or (until == _DEFAULT_UNTIL and _is_default_label(e.label, e.kind))
+            for e in back.events)):
         # Ctrl-C, or the caller wants the special point `until`, found between start and seed
         tr = _join(back, pal.Trace([y0], [0], [], "not traced"))
         tr.stop_reason = f"towards {param}={start:g}: {back.stop_reason}; towards {param}={stop:g}: not traced"
         return _make_branch(back_system, tr, seed=len(back.Y) - 1)
     ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options)
-    finest = max(ahead_system, back_system, key=lambda s: s.problem.opts.steps)
+    finest = max(ahead_system, back_system, key=_work)
     tr = _join(back, ahead)
     tr.stop_reason = (f"towards {param}={start:g}: {back.stop_reason}; "
                       f"towards {param}={stop:g}: {ahead.stop_reason}")
@@ -341,57 +427,139 @@ def follow(model: HybridModel, param: str, start: float | None = None, stop: flo
     return out
 
 
-def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | None = None,
-                obj: str | None = None, label: str = "fold",
-                options: ContinuationOptions | None = None,
-                integration: IntegrationOptions | None = None) -> SpecialPoint:
-    """The first special point ``label`` met when following ``obj`` from the base value of
-    ``param``, upwards then downwards, within ``bounds`` (default: the allowed range).
-    Where the object does not exist at the base value, the one nearest to it (the object
-    is sought just off the base value first).
+def _default_object(model: HybridModel) -> str:
+    cycles = [n for n, d in model.objects.items() if isinstance(d, CycleObject)]
+    if not cycles:
+        raise ParameterError(f"model {model.name} declares no cycle object; pass obj= "
+                             f"(objects: {', '.join(model.objects) or 'none'})")
+    return cycles[0]
 
-    ``obj`` defaults to the model's first cycle object.
+
+def _search_interval(model: HybridModel, param: str, bounds, caller: str) -> tuple[float, float, bool]:
+    """``(low, high, strict)``: the user's bounds, or the allowed range with an infinite end
+    replaced by a finite one far out from the base value (searched outward)."""
+    if bounds is not None:
+        lo, hi = _interval(model, param, bounds, caller)
+        return lo, hi, True
+    q = model.parameters[param]
+    lo, hi = q.closed_range()
+    base = model.values[param]
+    reach = 1e3 * max(1.0, abs(base))
+    if not math.isfinite(hi):
+        hi = base + reach
+    if not math.isfinite(lo):
+        lo = base - reach
+    return lo, hi, False
+
+
+def _is_default_label(label: str, kind: str) -> bool:
+    return kind == "non-smooth"
+
+
+def locate(model: HybridModel, param: str, label: str | None = None, obj: str | None = None,
+           bounds: tuple[float, float] | None = None,
+           options: ContinuationOptions | None = None,
+           integration: IntegrationOptions | None = None) -> SpecialPoint:
+    """The special point ``label`` nearest to the base value of ``param`` on the branch of
+    ``obj`` through it (sought upwards, then downwards as far), within ``bounds`` (default: the allowed range,
+    searched outward from the base value, also where it is infinite).  Where the object
+    does not exist at the base value, the one nearest to it (the object is sought just
+    off the base value first).
+
+    ``obj`` defaults to the model's first cycle object; ``label`` to the first
+    non-smooth special point met (the tangency of a surface, e.g. ``"fold"`` for the
+    drill-string or ``"grazing"`` for an impact oscillator, or the touching of a
+    surface inside a segment).  The point returned lies inside ``bounds``.
 
     Raises
     ------
     NoSolution
         No such point in the range (the message says how each direction ended).
     """
+    with _LOCK:
+        return _locate(model, param, label, obj, bounds, options, integration)
+
+
+def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPoint:
     _check_param(model, param)
-    if obj is None:
-        cycles = [n for n, d in model.objects.items() if isinstance(d, CycleObject)]
-        if not cycles:
-            raise ParameterError(f"model {model.name} declares no cycle object")
-        obj = cycles[0]
+    if label is not None and (not isinstance(label, str) or not label):
+        raise OptionError(f"locate: label must be a non-empty string, got {label!r}")
+    obj = _default_object(model) if obj is None else obj
+    problem(model, obj, integration)            # unknown object: ParameterError now
     base = model.values[param]
-    lo, hi = _interval(model, param, bounds, "locate_fold")
+    lo, hi, strict = _search_interval(model, param, bounds, "locate")
     reasons = []
     found: list[SpecialPoint] = []
     start = min(max(base, lo), hi)
+    what = label or "non-smooth special point"
+
+    def wanted(b: Branch) -> list[SpecialPoint]:
+        pts = [sp for sp in b.special if (sp.label == label if label else
+                                          _is_default_label(sp.label, sp.kind))]
+        return [sp for sp in pts if lo - 1e-12 * max(1, abs(lo)) <= sp.value
+                <= hi + 1e-12 * max(1, abs(hi))]
+
+    upwards: SpecialPoint | None = None       # met upwards from a base where the object exists
     for stop in (hi, lo):
+        if upwards is not None and stop < start:
+            # downwards only as far, for one nearer the base
+            stop = max(lo, start - abs(upwards.value - start))
         if stop == start:
             continue
         try:
-            b = _branch(model, obj, param, start, stop, options, integration, until=label,
-                        strict_ends=bounds is not None)
+            b = _branch(model, obj, param, start, stop, options, integration,
+                        until=label or _DEFAULT_UNTIL, strict_ends=strict)
         except NoSolution as e:
             reasons.append(str(e))
             continue
         if b.interrupted:
             raise KeyboardInterrupt(b.stop_reason)
-        sp = b.special_points(label)
+        sp = wanted(b)
         if sp:
             nearest = min(sp, key=lambda s: abs(s.value - start))
-            if b.values()[0] == start:      # the object exists at the base: first met upwards
-                return nearest
+            if b.values()[0] == start and stop > start:
+                upwards = nearest
             found.append(nearest)
         else:
             reasons.append(f"towards {param}={stop:g}: {b.stop_reason}")
     if found:
         return min(found, key=lambda s: abs(s.value - start))
-    raise NoSolution(f"no {label} of {obj} in {param} within [{lo:g}, {hi:g}]: " + "; ".join(reasons))
+    raise NoSolution(f"no {what} of {obj} in {param} within [{lo:g}, {hi:g}]: " + "; ".join(reasons))
 
 
+#: ``until`` marker of _branch: stop at the first non-smooth special point, whatever its label
+_DEFAULT_UNTIL = "\0non-smooth"
+
+
+def locate_fold(model: HybridModel, param: str, bounds: tuple[float, float] | None = None,
+                obj: str | None = None, label: str = "fold",
+                options: ContinuationOptions | None = None,
+                integration: IntegrationOptions | None = None) -> SpecialPoint:
+    """:func:`locate` with ``label="fold"`` (the drill-string's non-smooth fold) by default."""
+    return locate(model, param, label, obj, bounds, options, integration)
+
+
+def curve(model: HybridModel, point: SpecialPoint, param: str,
+          bounds: tuple[float, float] | None = None, direction: int = 0,
+          options: ContinuationOptions | None = None,
+          integration: IntegrationOptions | None = None) -> Branch:
+    """A located special point (a tangency, grazing or non-smooth fold) continued in a
+    second parameter: see :func:`fold_curve`."""
+    return fold_curve(model, point, param, bounds, direction, options, integration)
+
+
+def _serialised(fn):
+    """Run ``fn`` under the module's lock (see ``_LOCK``)."""
+    import functools
+
+    @functools.wraps(fn)
+    def run(*a, **k):
+        with _LOCK:
+            return fn(*a, **k)
+    return run
+
+
+@_serialised
 def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
                bounds: tuple[float, float] | None = None, direction: int = 0,
                options: ContinuationOptions | None = None,
@@ -431,6 +599,11 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
         raise OptionError(f"fold_curve: direction must be -1, 0 or +1, got {direction!r}")
     prob = problem(model, fold.object, integration)
     names = [mon.name for mon in prob.monitors]
+    if fold.monitor.startswith("watch["):
+        raise OptionError(f"fold_curve: the {fold.label} of {fold.object} is an orbit touching a "
+                          f"surface inside a segment ({fold.monitor}); its curve is continued from "
+                          f"the object that reaches that surface at a segment end (e.g. the cycle "
+                          f"with one more segment), whose tangency is a test function")
     if fold.monitor not in names:
         raise OptionError(f"fold_curve: {fold.monitor!r} is not a test function of {fold.object}")
     values = model.validate(fold.parameters)
@@ -453,7 +626,7 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
             continue
         final, tr = _run(system, y0, float(d), limits, options)
         parts.append(tr)
-        finest = final if final.problem.opts.steps > finest.problem.opts.steps else finest
+        finest = final if _work(final) > _work(finest) else finest
         if _was_interrupted(tr):
             break                      # Ctrl-C: keep what was traced, do not start the other way
     if len(parts) == 1 and len(dirs) == 2:

@@ -29,37 +29,56 @@ Field = Callable[[ca.SX, ca.SX], ca.SX]
 class IntegrationOptions:
     """Accuracy of the flow maps.
 
+    Each shooting segment gets its own number of macro steps: it starts at ``steps``
+    and grows until the segment's error estimate (from the extrapolation tableau: the
+    difference of its last two diagonal entries, summed over the steps, relative to
+    ``1 + |x|``) is below ``tolerance``.  A segment whose explicit steps would be
+    limited by stability rather than accuracy (a stiff segment) is integrated with the
+    linearly implicit (semi-implicit midpoint) extrapolation instead.  The estimate of
+    every segment is reported per point (``error:<segment>`` summaries).
+
     Parameters
     ----------
     steps : int
-        Macro steps per shooting segment (default 12).
+        Macro steps per segment to start from (default 12).
     sequence : tuple of int
-        Step-number sequence of the extrapolated midpoint rule; its length
+        Step-number sequence of the explicit extrapolated midpoint rule; its length
         ``k`` gives order ``2k`` (default (2, 4, 6, 8, 10, 12): order 12).
+    stiff_sequence : tuple of int
+        Sequence of the semi-implicit midpoint rule for stiff segments (default
+        (2, 6, 10, 14, 22), Bader & Deuflhard).
     dense_steps : int
         Samples per segment for orbit summaries (max/min) and plotted orbits
-        (default 64, order-8 steps).
-    resolution : float
-        Largest accepted ``(T/steps) * |f_x|_F`` (step length times the
-        Frobenius norm of the vector field's Jacobian at the segment start,
-        dimensionless; default 1.0).  Beyond it a branch is continued with
-        twice the steps, up to ``max_steps``.
+        (default 64, order-8 steps); never fewer than twice the segment's steps.
+    tolerance : float
+        Largest accepted error estimate of a segment (default 1e-10, allowed 1e-14 to 1e-3).
     max_steps : int
-        Most macro steps per segment the refinement may reach (default 48).
+        Most macro steps a segment may get (default 768).  A segment that needs more is
+        refused with a message naming this option.
+    resolution : float
+        Largest ``(T/steps) * |f_x|_F`` (step length times the Frobenius norm of the
+        vector field's Jacobian) for which the explicit scheme is used (default 2.0);
+        beyond it a segment counts as stiff.
     """
 
     steps: int = 12
     sequence: tuple[int, ...] = (2, 4, 6, 8, 10, 12)
     dense_steps: int = 64
     dense_sequence: tuple[int, ...] = (2, 4, 6, 8)
-    resolution: float = 1.0
-    max_steps: int = 48
+    resolution: float = 2.0
+    max_steps: int = 768
+    tolerance: float = 1e-10
+    stiff_sequence: tuple[int, ...] = (2, 6, 10, 14, 22)
 
     def __post_init__(self) -> None:
         if isinstance(self.resolution, bool) or not (isinstance(self.resolution, (int, float))
                                                      and 0 < self.resolution < 100):
             raise OptionError(f"integration option resolution must lie in (0, 100), "
                               f"got {self.resolution!r}")
+        if isinstance(self.tolerance, bool) or not (isinstance(self.tolerance, (int, float))
+                                                    and 1e-14 <= self.tolerance <= 1e-3):
+            raise OptionError(f"integration option tolerance must lie in [1e-14, 1e-3], "
+                              f"got {self.tolerance!r}")
         for name in ("steps", "dense_steps", "max_steps"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or not 1 <= v <= 10000:
@@ -68,7 +87,7 @@ class IntegrationOptions:
                 not isinstance(self.max_steps, bool) and self.max_steps < self.steps:
             raise OptionError(f"integration option max_steps ({self.max_steps}) must not be below "
                               f"steps ({self.steps})")
-        for name in ("sequence", "dense_sequence"):
+        for name in ("sequence", "dense_sequence", "stiff_sequence"):
             raw = getattr(self, name)
             try:
                 seq = tuple(raw)
@@ -79,29 +98,51 @@ class IntegrationOptions:
                     any(b <= a for a, b in zip(seq, seq[1:])):
                 raise OptionError(f"integration option {name} must be increasing positive "
                                   f"integers, got {seq!r}")
+            if name != "dense_sequence" and len(seq) < 2:
+                raise OptionError(f"integration option {name} needs at least two entries (the "
+                                  f"error estimate compares the last two), got {seq!r}")
             object.__setattr__(self, name, seq)
 
     def key(self) -> str:
         """Identity of the options: every field (a cached problem is reused only for equal keys)."""
         return repr(dataclasses.astuple(self))
 
-    def refined(self) -> "IntegrationOptions | None":
-        """Twice the steps (and dense samples), or None beyond ``max_steps``."""
-        if 2 * self.steps > self.max_steps:
-            return None
-        return dataclasses.replace(self, steps=2 * self.steps,
-                                   dense_steps=min(2 * self.dense_steps, 10000))
+    @property
+    def order(self) -> int:
+        """Order of the error estimate's lower-order solution (its exponent in the step)."""
+        return 2 * len(self.sequence) - 2
 
 
-def resolution_monitor(jac: Field, x0: ca.SX, T: ca.SX, p: ca.SX,
-                       opts: IntegrationOptions) -> ca.SX:
-    """``resolution - (T/steps) * |f_x(x0)|_F``: positive while the segment is resolved."""
-    return opts.resolution - T / opts.steps * ca.norm_fro(jac(x0, p))
+EXPLICIT, STIFF, EXACT = "explicit", "stiff", "exact"
+
+
+@dataclasses.dataclass(frozen=True)
+class SegmentPlan:
+    """How one segment is integrated: ``steps`` macro steps of ``scheme``."""
+
+    steps: int
+    scheme: str = EXPLICIT
+
+    def __str__(self) -> str:
+        return f"{self.steps}{self.scheme[0]}"
+
+
+def _tableau(rows: list[list[ca.SX]], sequence: Sequence[int]) -> tuple[ca.SX, ca.SX]:
+    """Aitken-Neville extrapolation in ``(h/n)**2``; returns the last diagonal entry and
+    the error estimate ``|T_kk - T_k,k-1|_inf / (1 + |T_kk|_inf)``."""
+    for i in range(1, len(sequence)):
+        for j in range(1, i + 1):
+            r = (sequence[i] / sequence[i - j]) ** 2
+            prev = rows[i][j - 1]
+            rows[i].append(prev + (prev - rows[i - 1][j - 1]) / (r - 1))
+    best = rows[-1][-1]
+    err = ca.norm_inf(best - rows[-1][-2]) / (1 + ca.norm_inf(best)) if len(sequence) > 1 else ca.SX(0)
+    return best, err
 
 
 def extrapolated_midpoint_step(f: Field, x: ca.SX, h: ca.SX, p: ca.SX,
-                               sequence: Sequence[int]) -> ca.SX:
-    """One step of length ``h`` of the extrapolated midpoint rule.
+                               sequence: Sequence[int]) -> tuple[ca.SX, ca.SX]:
+    """One step of length ``h`` of the extrapolated midpoint rule and its error estimate.
 
     Richardson extrapolation in ``(h/n)**2`` of Gragg's midpoint rule with
     ``n`` substeps for each ``n`` in ``sequence`` (Hairer, Norsett & Wanner,
@@ -115,30 +156,64 @@ def extrapolated_midpoint_step(f: Field, x: ca.SX, h: ca.SX, p: ca.SX,
         for _ in range(n - 1):
             z0, z1 = z1, z0 + 2 * hn * f(z1, p)
         rows.append([z1])
-    for i in range(1, len(sequence)):
-        for j in range(1, i + 1):
-            r = (sequence[i] / sequence[i - j]) ** 2
-            prev = rows[i][j - 1]
-            rows[i].append(prev + (prev - rows[i - 1][j - 1]) / (r - 1))
-    return rows[-1][-1]
+    return _tableau(rows, sequence)
+
+
+def semi_implicit_step(f: Field, fx: Field, x: ca.SX, h: ca.SX, p: ca.SX,
+                       sequence: Sequence[int]) -> tuple[ca.SX, ca.SX]:
+    """One step of the linearly implicit (semi-implicit) midpoint rule of Bader and
+    Deuflhard, extrapolated in ``(h/n)**2``, and its error estimate (Hairer & Wanner,
+    *Solving ODEs II*, IV.9).  The Jacobian is taken at the step's start; stable for
+    stiff segments with steps far beyond the explicit rule's stability limit."""
+    n_x = x.shape[0]
+    J = fx(x, p)
+    I = ca.SX.eye(n_x)
+    rows = []
+    for n in sequence:
+        hn = h / n
+        A = I - hn * J
+        solve = lambda b, A=A: ca.solve(A, b)
+        d = solve(hn * f(x, p))
+        y = x + d
+        for _ in range(1, n):
+            d = d + 2 * solve(hn * f(y, p) - d)
+            y = y + d
+        d = solve(hn * f(y, p) - d)
+        rows.append([y + d])
+    return _tableau(rows, sequence)
+
+
+def _step_function(f: Field, n: int, m: int, sequence: Sequence[int], scheme: str) -> ca.Function:
+    xs_, hs_, ps_ = ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m)
+    if scheme == STIFF:
+        J = ca.Function("fx", [xs_, ps_], [ca.jacobian(f(xs_, ps_), xs_)])
+        x1, err = semi_implicit_step(f, J, xs_, hs_, ps_, sequence)
+    else:
+        x1, err = extrapolated_midpoint_step(f, xs_, hs_, ps_, sequence)
+    return ca.Function("step", [xs_, hs_, ps_], [x1, err])
 
 
 def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
-                sequence: Sequence[int]) -> list[ca.SX]:
-    """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T``.
+                sequence: Sequence[int], scheme: str = EXPLICIT) -> tuple[list[ca.SX], ca.SX]:
+    """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T`` and the
+    summed error estimate of the steps.
 
     One step is built symbolically once, as a CasADi function, and called
     ``steps`` times (the calls inline in C++, which keeps building fast).
     """
     n, m = x0.shape[0], p.shape[0]
-    xs_, hs_, ps_ = ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m)
-    step = ca.Function("step", [xs_, hs_, ps_],
-                       [extrapolated_midpoint_step(f, xs_, hs_, ps_, sequence)])
+    if is_constant(f, n, m):
+        v = f(x0, p)
+        return [x0 + (T * j / steps) * v for j in range(steps + 1)], ca.SX(0)
+    step = _step_function(f, n, m, sequence, scheme)
     h = T / steps
     xs = [x0]
+    err = ca.SX(0)
     for _ in range(steps):
-        xs.append(step(xs[-1], h, p))
-    return xs
+        x1, e = step(xs[-1], h, p)
+        xs.append(x1)
+        err = err + e
+    return xs, err
 
 
 def is_constant(f: Field, n: int, m: int) -> bool:
@@ -147,23 +222,28 @@ def is_constant(f: Field, n: int, m: int) -> bool:
     return not ca.depends_on(f(x, p), x)
 
 
-def _points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int, seq: Sequence[int]) -> list[ca.SX]:
-    if is_constant(f, x0.shape[0], p.shape[0]):
-        v = f(x0, p)
-        return [x0 + (T * j / steps) * v for j in range(steps + 1)]
-    return flow_points(f, x0, T, p, steps, seq)
+def segment_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
+                 plan: SegmentPlan) -> tuple[list[ca.SX], ca.SX]:
+    """Macro-step states ``[x0, ..., x(T)]`` of one segment and its error estimate."""
+    seq = opts.stiff_sequence if plan.scheme == STIFF else opts.sequence
+    return flow_points(f, x0, T, p, plan.steps, seq, plan.scheme)
 
 
-def flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions) -> ca.SX:
+def flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
+         plan: SegmentPlan | None = None) -> ca.SX:
     """The shooting flow map ``x(T)`` from ``x(0) = x0`` (an ``SX`` expression).
 
     A state-independent vector field (e.g. a stick phase) is integrated exactly.
     """
-    if is_constant(f, x0.shape[0], p.shape[0]):
-        return x0 + T * f(x0, p)
-    return flow_points(f, x0, T, p, opts.steps, opts.sequence)[-1]
+    return segment_flow(f, x0, T, p, opts, plan or SegmentPlan(opts.steps))[0][-1]
 
 
-def dense_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions) -> list[ca.SX]:
-    """Samples of the orbit for summaries and plots (``dense_steps + 1`` states)."""
-    return _points(f, x0, T, p, opts.dense_steps, opts.dense_sequence)
+def dense_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
+               plan: SegmentPlan | None = None) -> list[ca.SX]:
+    """Samples of the orbit for summaries and plots (at least ``dense_steps + 1`` states,
+    and never fewer than twice the segment's macro steps)."""
+    plan = plan or SegmentPlan(opts.steps)
+    k = max(opts.dense_steps, 2 * plan.steps)
+    if plan.scheme == STIFF:
+        return flow_points(f, x0, T, p, k, opts.stiff_sequence[:3], STIFF)[0]
+    return flow_points(f, x0, T, p, k, opts.dense_sequence)[0]

@@ -12,7 +12,10 @@ Special points: after every accepted step the monitors are compared with
 the previous point; a sign change is located by Newton's method on ``G``
 bordered by the monitor itself (``M_k(y) = 0``), to ``locate_tol``.  This is
 where folds are detected and located.  A terminal monitor ends the branch
-at its zero, as does a free parameter reaching its bound.
+at its zero, as does a free parameter reaching its bound.  Watches (values that
+must stay positive inside segments: other surfaces, a mode's conditions) are
+compared the same way; their zero is located with the touching time as one more
+unknown (:func:`touch`).
 """
 from __future__ import annotations
 
@@ -41,6 +44,11 @@ class Event:
     message: str
 
 
+#: Why a trace ended (``Trace.stop_kind``); ``Trace.stop_reason`` says it in words.
+STOPS = ("terminal", "bound", "corrector", "max_points", "unbounded", "inadmissible",
+         "accuracy", "interrupted")
+
+
 @dataclasses.dataclass
 class Trace:
     """What the algorithm returns: accepted points (rows of ``Y``) and what happened."""
@@ -50,20 +58,22 @@ class Trace:
     events: list[Event]
     stop_reason: str
     tangent: np.ndarray | None = None   # scaled unit tangent at the last regular point
+    stop_kind: str = ""
+    refine_at: np.ndarray | None = None  # accuracy stop: the point whose error estimate was too large
 
 
 def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: int):
     """Solve ``[G(z); b(z)] = 0`` from ``z``; ``border(z, M, M_y) -> (value, gradient)``.
 
-    Returns ``(z, iterations, G_y, M)`` with ``G_y`` and the monitors ``M`` from the
-    last evaluation (one update before ``z``: off by the order of that update,
-    below the tolerance).  Convergence is judged on the scaled
+    Returns ``(z, iterations, G_y, M, X)`` with ``G_y``, the monitors ``M`` and the extra
+    outputs ``X`` from the last evaluation (one update before ``z``: off by the order of
+    that update, below the tolerance).  Convergence is judged on the scaled
     update.  Raises ConvergenceError.
     """
     s = system.scale
     prev = math.inf
     for it in range(1, max_iter + 1):
-        G, J, M, Mj = system.evaluate(z)
+        G, J, M, Mj, X = system.evaluate(z)
         b, bg = border(z, M, Mj)
         A = np.vstack([J, bg])
         r = np.concatenate([G, [b]])
@@ -80,7 +90,41 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
         # left after it, theta/(1-theta) * |dz| with contraction theta = |dz|/|dz_prev|, is
         theta = step / prev
         if step <= bound or (it > 1 and theta < 0.5 and theta / (1 - theta) * step <= bound):
-            return z, it, J, M
+            return z, it, J, M, X
+        prev = step
+    raise ConvergenceError(f"no convergence in {max_iter} iterations")
+
+
+def touch(system: System, k: int, z: np.ndarray, tau: float, tol: float,
+          max_iter: int) -> tuple[np.ndarray, float, int]:
+    """Locate where watch ``k`` touches zero inside its segment: Newton's method on
+    ``[G(z); c(z, tau); dc/dt(z, tau)] = 0`` in ``(z, tau)`` (a square system: the
+    touching time ``tau`` is one more unknown, the rate one more equation)."""
+    prob = system.problem
+    fn = prob.touching_function(k)
+    s = np.append(system.scale, 1.0 + abs(tau))
+    free = system.free_idx
+    n_u = system.n_u
+    prev = math.inf
+    w = np.append(z, tau)
+    for it in range(1, max_iter + 1):
+        G, J, _, _, _ = system.evaluate(w[:-1])
+        c, cu, cp, ct = (np.array(a) for a in fn(w[:n_u], system.params(w[:-1]), w[-1]))
+        rows = np.hstack([cu, cp[:, free], ct])
+        A = np.vstack([np.hstack([J, np.zeros((J.shape[0], 1))]), rows])
+        r = np.concatenate([G, c.ravel()])
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(r))):
+            raise ConvergenceError("non-finite residual")
+        try:
+            dw = np.linalg.solve(A, -r)
+        except np.linalg.LinAlgError:
+            raise ConvergenceError("singular Jacobian") from None
+        w = w + dw
+        step = float(np.max(np.abs(dw / s)))
+        bound = tol * (1.0 + float(np.max(np.abs(w / s))))
+        theta = step / prev
+        if step <= bound or (it > 1 and theta < 0.5 and theta / (1 - theta) * step <= bound):
+            return w[:-1], float(w[-1]), it
         prev = step
     raise ConvergenceError(f"no convergence in {max_iter} iterations")
 
@@ -127,20 +171,43 @@ def interrupted(exc: BaseException) -> bool:
     return False
 
 
+def where(system: System, y: np.ndarray) -> str:
+    """``name=value, ...`` of the free parameters at ``y``."""
+    p = system.params(y)
+    return ", ".join(f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx))
+
+
 def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
           opts: ContinuationOptions, along: np.ndarray | None = None) -> Trace:
     """Follow the branch through ``y0``; see :func:`_trace`.  Ctrl-C ends the branch
     with what was computed so far (stop reason ``"interrupted ..."``)."""
-    partial = Trace([y0], [0], [], "interrupted before the first step")
+    partial = Trace([y0], [0], [], "interrupted before the first step", stop_kind="interrupted")
     try:
         return _trace(system, y0, direction, bounds, opts, along, partial)
     except (KeyboardInterrupt, SystemError) as e:
         if not interrupted(e):
             raise
-        p = system.params(partial.Y[-1])
-        partial.stop_reason = "interrupted at " + ", ".join(
-            f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx))
+        partial.stop_reason = "interrupted at " + where(system, partial.Y[-1])
+        partial.stop_kind = "interrupted"
         return partial
+
+
+def watch_values(system: System, X: np.ndarray) -> np.ndarray:
+    """Interior minimum of each watch of the problem at a point (from the kernel's extras)."""
+    if not system.problem.watches:
+        return np.zeros(0)
+    return system.problem.watch_minima(X)[0]
+
+
+def _inside(system: System, z: np.ndarray, bounds: list[tuple[float, float]]) -> int | None:
+    """Index of a free parameter of ``z`` outside its bounds, or None."""
+    n_u = system.n_u
+    for j, (lo, hi) in enumerate(bounds):
+        v = z[n_u + j]
+        slack = 1e-12 * max(1.0, abs(lo), abs(hi))
+        if v < lo - slack or v > hi + slack:
+            return j
+    return None
 
 
 def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
@@ -154,12 +221,21 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     along : ndarray, optional
         A previous tangent to continue along (overrides ``direction``).
     bounds : list of (low, high)
-        For each free parameter; the branch ends where one is reached.
+        For each free parameter; the branch ends where one is reached.  A special
+        point located beyond a bound is not reported: the branch ends at the bound.
+
+    After every accepted step: the segments' integration error estimates are checked
+    (above the tolerance the trace stops with ``stop_kind="accuracy"`` so that the
+    caller refines the integration), then sign changes of the monitors, of the watches
+    (an orbit touching a surface or condition inside a segment) and bound crossings are
+    located, in order along the step.
     """
     s = system.scale
     n_u = system.n_u
     k0 = n_u
-    G, J, M, _ = system.evaluate(y0)
+    prob = system.problem
+    tol_err = prob.opts.tolerance
+    G, J, M, _, X = system.evaluate(y0)
     t = tangent(J, s, None)
     if along is not None:
         t = t if t @ along >= 0 else -t
@@ -167,16 +243,22 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         t = -t
     Y, iters, events = partial.Y, partial.newton_iterations, partial.events
     mons = [M]
+    watch = [watch_values(system, X)]
     ds = opts.step
     y = y0
     monitors = system.monitors
+    watches = prob.watches
+
+    def done(kind: str, reason: str, **kw) -> Trace:
+        return Trace(Y, iters, events, reason, tangent=t, stop_kind=kind, **kw)
+
     while True:
         if len(Y) >= opts.max_points:
-            return Trace(Y, iters, events, tangent=t, stop_reason=f"maximum number of points ({opts.max_points}) reached")
+            return done("max_points", f"maximum number of points ({opts.max_points}) reached")
         y_pred = y + ds * t * s
         arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
         try:
-            z, it, Jz, Mz = newton(system, y_pred, arclength, opts.newton_tol, opts.max_newton)
+            z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol, opts.max_newton)
             t_new = tangent(Jz, s, t)
             turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
             moved = np.linalg.norm((z - y_pred) / s)
@@ -184,72 +266,113 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 raise ConvergenceError(f"step left the branch (turn {turn:.3g} rad)")
         except ConvergenceError:
             if ds <= opts.min_step:
-                p = system.params(y)
-                name = system.free[0]
-                return Trace(Y, iters, events, tangent=t,
-                             stop_reason=f"corrector failed at {name}={p[system.free_idx[0]]:.10g}")
+                return done("corrector", f"corrector failed at {where(system, y)}")
             ds = max(opts.min_step, ds / 2)
             continue
+        err = prob.errors(Xz)
+        if np.any(~(err <= tol_err)):
+            i = int(np.argmax(np.where(np.isfinite(err), err, np.inf)))
+            return done("accuracy", f"integration error estimate {err[i]:.3g} of segment "
+                        f"{prob.segment_labels[i]} above the tolerance {tol_err:g} at "
+                        f"{where(system, z)}", refine_at=z)
+        Wz = watch_values(system, Xz)
         # special points between y and z, in order along the step
         found = []
         for k, mon in enumerate(monitors):
             a, b = mons[-1][k], Mz[k]
             if a != 0 and np.sign(a) != np.sign(b):
-                found.append((a / (a - b), k))
+                found.append((a / (a - b), "monitor", k))
+        for k in range(len(watches)):
+            a, b = watch[-1][k], Wz[k]
+            if a > 0 and not b > 0:
+                found.append((a / (a - b) if np.isfinite(b) else 0.5, "watch", k))
         for j in range(len(bounds)):
             lo, hi = bounds[j]
             v0, v1 = y[n_u + j], z[n_u + j]
             for bd in (lo, hi):
                 if (v0 - bd) * (v1 - bd) < 0 or (v1 == bd != v0):
-                    found.append(((v0 - bd) / (v0 - v1), -1 - j))
+                    found.append(((v0 - bd) / (v0 - v1), "bound", j))
         found.sort()
-        for frac, k in found:
+        for frac, what, k in found:
             z0 = y + frac * (z - y)
-            if k >= 0:
-                border = _monitor(k)
-            else:
-                j = -1 - k
-                lo, hi = bounds[j]
-                bd = lo if abs(z0[n_u + j] - lo) < abs(z0[n_u + j] - hi) else hi
-                border = _fix(n_u + j, bd)
+            itl = -1
             try:
-                zl, itl, _, Ml = newton(system, z0, border, opts.locate_tol, 4 * opts.max_newton)
+                if what == "monitor":
+                    zl, itl, _, Ml, Xl = newton(system, z0, _monitor(k), opts.locate_tol,
+                                                4 * opts.max_newton)
+                elif what == "watch":
+                    tau0 = float(prob.watch_minima(Xz)[1][k])
+                    if not np.isfinite(tau0):
+                        tau0 = float(prob.watch_minima(X)[1][k])
+                    zl, tau, itl = touch(system, k, z0, tau0, opts.locate_tol, 4 * opts.max_newton)
+                    T_seg = zl[prob.segment_time_index[watches[k].segment]]
+                    if not 0 < tau < T_seg:
+                        raise ConvergenceError("touching located outside its segment")
+                    _, _, Ml, _, Xl = system.evaluate(zl)
+                else:
+                    lo, hi = bounds[k]
+                    bd = lo if abs(z0[n_u + k] - lo) < abs(z0[n_u + k] - hi) else hi
+                    zl, itl, _, Ml, Xl = newton(system, z0, _fix(n_u + k, bd), opts.locate_tol,
+                                                4 * opts.max_newton)
                 # the located point must lie within the step it was found in (not on
                 # another zero or another branch)
-                along = float(t @ ((zl - y) / s))
-                if not (-0.1 * ds <= along <= 1.1 * ds and np.linalg.norm((zl - z0) / s) <= 2 * ds):
+                along_ = float(t @ ((zl - y) / s))
+                if not (-0.1 * ds <= along_ <= 1.1 * ds and np.linalg.norm((zl - z0) / s) <= 2 * ds):
                     raise ConvergenceError("located outside the step")
             except ConvergenceError:
                 zl, itl = z0, -1  # the interpolated point, reported as such
                 Ml = mons[-1] + frac * (Mz - mons[-1])
+            if what != "bound":
+                j = _inside(system, zl, bounds)
+                if j is not None:
+                    # beyond the user's range: the branch ends at the bound, not there
+                    lo, hi = bounds[j]
+                    v0 = y[n_u + j]
+                    bd = lo if zl[n_u + j] < lo else hi
+                    frac_b = (v0 - bd) / (v0 - zl[n_u + j]) if zl[n_u + j] != v0 else 1.0
+                    try:
+                        zb, itb, _, Mb, _ = newton(system, y + frac_b * (zl - y), _fix(n_u + j, bd),
+                                                   opts.locate_tol, 4 * opts.max_newton)
+                    except ConvergenceError:
+                        zb, itb, Mb = y + frac_b * (zl - y), -1, Ml
+                    Y.append(zb)
+                    iters.append(itb)
+                    mons.append(Mb)
+                    name = system.free[j]
+                    events.append(Event(len(Y) - 1, "end", f"bound[{name}]", "bound", True,
+                                        f"{name} reached its bound"))
+                    return done("bound", f"{name} reached its bound {bd:.10g}")
             Y.append(zl)
             iters.append(itl)
             mons.append(Ml)
             idx = len(Y) - 1
-            if k >= 0:
-                mon = monitors[k]
-                msg = mon.message + ("" if itl >= 0 else " (location did not converge)")
-                events.append(Event(idx, mon.label, mon.name, mon.kind, mon.terminal, msg))
-                if mon.terminal:
-                    p = system.params(zl)
-                    return Trace(Y, iters, events, tangent=t, stop_reason=f"{msg} at " + ", ".join(
-                        f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx)))
-            else:
-                name = system.free[-1 - k]
+            if what == "bound":
+                name = system.free[k]
                 events.append(Event(idx, "end", f"bound[{name}]", "bound", True,
                                     f"{name} reached its bound"))
-                return Trace(Y, iters, events, tangent=t, stop_reason=f"{name} reached its bound {zl[n_u - 1 - k]:.10g}"
-                             + ("" if itl >= 0 else " (location did not converge)"))
+                return done("bound", f"{name} reached its bound {zl[n_u + k]:.10g}"
+                            + ("" if itl >= 0 else " (location did not converge)"))
+            if what == "monitor":
+                mon = monitors[k]
+                name, label, kind, terminal, msg = mon.name, mon.label, mon.kind, mon.terminal, mon.message
+            else:
+                w = watches[k]
+                name, label, kind, terminal, msg = (f"watch[{w.segment_label}:{w.name}]", w.label,
+                                                    "non-smooth", True, w.message)
+            msg += "" if itl >= 0 else " (location did not converge)"
+            events.append(Event(idx, label, name, kind, terminal, msg))
+            if terminal:
+                return done("terminal", f"{msg} at {where(system, zl)}")
         if np.max(np.abs(z / s)) > 1e9:
-            return Trace(Y, iters, events, tangent=t, stop_reason="unknowns grow without bound at "
-                         + ", ".join(f"{n}={system.params(z)[i]:.10g}"
-                                     for n, i in zip(system.free, system.free_idx)))
+            return done("unbounded", f"unknowns grow without bound at {where(system, z)}")
         bad = system.admissible(z)
         if bad:
-            return Trace(Y, iters, events, tangent=t, stop_reason=f"left the admissible parameters: {bad}")
+            return done("inadmissible", f"left the admissible parameters: {bad}")
         Y.append(z)
         iters.append(it)
         mons.append(Mz)
+        watch.append(Wz)
+        X = Xz
         if it <= 3:
             ds = min(opts.max_step, ds * 1.5)
         elif it >= 5:
@@ -258,12 +381,12 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
 
 
 def solve_at(system: System, y0: np.ndarray,
-             opts: ContinuationOptions) -> tuple[np.ndarray, int, np.ndarray]:
+             opts: ContinuationOptions) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
     """Newton's method with the free parameters held at their values in ``y0``.
-    Returns the solution, the iterations and the monitors (see :func:`newton`)."""
+    Returns the solution, the iterations, the monitors and the extra outputs (see
+    :func:`newton`)."""
     k = system.n_u
     if system.dim - system.n_eq != 1:
         raise ValueError("solve_at needs exactly one free unknown more than equations")
-    z, it, _, M = newton(system, y0, _fix(k, y0[k]), opts.newton_tol, 4 * opts.max_newton)
-    return z, it, M
-
+    z, it, _, M, X = newton(system, y0, _fix(k, y0[k]), opts.newton_tol, 4 * opts.max_newton)
+    return z, it, M, X

@@ -80,11 +80,14 @@ class System:
         return None
 
     def evaluate(self, y: np.ndarray):
-        """``(G, G_y, M, M_y)`` at ``y`` for the active monitors (one CasADi call)."""
+        """``(G, G_y, M, M_y, X)`` at ``y`` for the active monitors (one CasADi call);
+        ``X`` holds the problem's extra outputs (segment error estimates and watch values,
+        see :meth:`Problem.errors` and :meth:`Problem.watch_minima`)."""
         self.evaluations += 1
         out = self._kernel(y[: self.n_u], self.params(y))
         n, d, m = self.n_eq, self.dim, self._n_active
         G = out[:n]
         J = out[n: n + n * d].reshape((n, d), order="F")
         o = n + n * d
-        return G, J, out[o: o + m], out[o + m:].reshape((m, d), order="F")
+        e = o + m + m * d
+        return G, J, out[o: o + m], out[o + m: e].reshape((m, d), order="F"), out[e:]

@@ -22,8 +22,9 @@ import casadi as ca
 import numpy as np
 
 from .. import compiled
-from ..flow import IntegrationOptions
+from ..flow import IntegrationOptions, SegmentPlan
 from ..model import HybridModel
+from .segments import Watch, interior_minimum, interior_minimum_sx, touching
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,7 +55,9 @@ class Expressions:
     orbit_time: list[ca.SX]         # per segment: (1 x samples) times from the segment start
     orbit_modes: list[str]          # per segment: its mode
     stability: ca.SX                # matrix whose eigenvalues decide stability (or empty)
-    interior: ca.SX = None          # values that must stay positive inside segments (or None)
+    errors: ca.SX = None            # integration error estimate per segment (column)
+    watch: list = None              # per watch: (Watch, values, rates, times) at the macro-step nodes
+    dense_watch: list = None        # the same at the dense samples (for the final check of a branch)
 
 
 def observables_function(model: HybridModel, mode: str) -> ca.Function:
@@ -74,14 +77,28 @@ class Problem:
 
     kind: str = "problem"
 
-    def __init__(self, model: HybridModel, obj_name: str, opts: IntegrationOptions) -> None:
+    def __init__(self, model: HybridModel, obj_name: str, opts: IntegrationOptions,
+                 plan: tuple[SegmentPlan, ...] | None = None) -> None:
         self.model = model
+        self._built = model          # whose symbols the expressions use (a clone shares them)
         self.obj_name = obj_name
         self.opts = opts
         self.unknown_names: list[str] = []
         self.monitors: list[Monitor] = []
         self.segment_modes: list[str] = []
+        self.segment_labels: list[str] = []
+        self.segment_time_index: list[int] = []     # index of each segment's duration in u
+        self._plan = plan
+        self.watch_exprs: list[ca.SX] = []          # per watch: its signed value (model states)
         u, ex = self._build()
+        self.plan = tuple(self._plan or ())
+        errors = ex.errors if ex.errors is not None else ca.SX(0, 1)
+        self.watches: list[Watch] = [w for w, *_ in (ex.watch or [])]
+        mins = [ca.vertcat(*interior_minimum_sx(t, v, r, w.own_exit)) for w, v, r, t in (ex.watch or [])]
+        extra = [errors] + mins
+        self._extra = ca.vertcat(*extra)
+        self.n_extra = int(self._extra.shape[0])
+        self._touch: dict[int, ca.Function] = {}
         p = model.psym
         self.n = u.shape[0]
         F, M = ex.F, ex.M
@@ -106,10 +123,14 @@ class Problem:
         nobs = len(self.observable_names)
         Gm = ca.horzcat(*G) if G and nobs else ca.SX(nobs, orbit.shape[1])
         Gdm = ca.horzcat(*Gd) if Gd and nobs else ca.SX(nobs, orbit.shape[1])
-        interior = ex.interior if ex.interior is not None else ca.SX(1, 1) + 1
+        dense = ex.dense_watch or []
+        self.dense_watch_nodes = [int(v.shape[1]) for _, v, _, _ in dense]
+        interior = ca.vertcat(*[ca.vertcat(v.T, r.T, t.T) for _, v, r, t in dense]) if dense \
+            else ca.SX(0, 1)
         self.pointdata = ca.Function(f"point_{tag}", ins,
-                                     [orbit, times, Gm, Gdm, ex.stability, interior],
-                                     ["u", "p"], ["X", "t", "G", "Gd", "S", "H"])
+                                     [orbit, times, Gm, Gdm, ex.stability, interior, errors],
+                                     ["u", "p"], ["X", "t", "G", "Gd", "S", "H", "E"])
+        self._stiffness: ca.Function | None = None
         self._batched: dict[int, ca.Function] = {}
         self._point_fn: ca.Function | None = None
 
@@ -156,7 +177,7 @@ class Problem:
             GM = ca.vertcat(G, M)
             JGM = ca.jacobian(GM, y)
             ng = G.shape[0]
-            out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]))
+            out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]), self._extra)
             name = "kernel_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
             fn = ca.Function(name, [self._u, p], [out])
             self._kernels[key] = compiled.cached(fn, *self._identity(), f"kernel{key}")
@@ -175,7 +196,65 @@ class Problem:
         return ca.Function("second_derivatives", [self._u, p], [H])
 
     def _identity(self) -> tuple[str, ...]:
-        return (self.model.fingerprint(), self.kind, self.obj_name, self.opts.key())
+        return (self.model.fingerprint(), self.kind, self.obj_name, self.opts.key(),
+                ",".join(map(str, self.plan)))
+
+    # -- watches and accuracy ------------------------------------------------------
+    def errors(self, extra: np.ndarray) -> np.ndarray:
+        """Integration error estimate of each segment, from a kernel's extra outputs."""
+        return extra[: len(self.segment_modes)] if len(extra) else np.zeros(0)
+
+    def watch_minima(self, extra: np.ndarray, dense: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Interior minimum of every watch and its time in the segment: from a kernel's
+        extra outputs (computed there from the macro-step nodes), or, with ``dense``, from
+        point data ``H`` with points along the last axis (arrays of shape (watches, points))."""
+        if not dense:
+            c = len(self.segment_modes)
+            k = len(self.watches)
+            return extra[c:c + 2 * k:2], extra[c + 1:c + 2 * k:2]
+        mins, times = [], []
+        c = 0
+        for w, k in zip(self.watches, self.dense_watch_nodes):
+            v, r, t = extra[c:c + k], extra[c + k:c + 2 * k], extra[c + 2 * k:c + 3 * k]
+            c += 3 * k
+            lo, at = interior_minimum(np.moveaxis(t, 0, -1), np.moveaxis(v, 0, -1),
+                                      np.moveaxis(r, 0, -1), w.own_exit)
+            mins.append(lo)
+            times.append(at)
+        return np.array(mins), np.array(times)
+
+    def touching_function(self, k: int) -> ca.Function:
+        """``(u, p, tau) -> (c, c_u, c_p, c_tau)`` for watch ``k``: its value and rate at
+        time ``tau`` of its segment (both zero where the orbit touches it), with
+        derivatives (for locating an interior touching by Newton's method)."""
+        if k not in self._touch:
+            w = self.watches[k]
+            tau = ca.SX.sym("tau")
+            c = touching(self._built, self.segment_modes[w.segment], self.watch_exprs[k],
+                         self._segment_start(w.segment), tau, self._p, self.opts,
+                         self.plan[w.segment])
+            self._touch[k] = ca.Function(f"touch{k}", [self._u, self._p, tau],
+                                         [c, ca.jacobian(c, self._u), ca.jacobian(c, self._p),
+                                          ca.jacobian(c, tau)])
+        return self._touch[k]
+
+    def _segment_start(self, i: int) -> ca.SX:
+        """The start state of segment ``i`` as a slice of the unknowns."""
+        raise NotImplementedError
+
+    def stiffness(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """``(T_i / steps_i) * |f_x(x0_i)|_F`` per segment: a step length in units of the
+        vector field's fastest rate (explicit steps are limited by stability beyond ~2)."""
+        if self._stiffness is None:
+            out = []
+            for i, mode in enumerate(self.segment_modes):
+                m = self._built
+                jf = ca.Function("fx", [m.x, m.psym], [ca.norm_fro(ca.jacobian(m.modes[mode].field, m.x))])
+                T = self._u[self.segment_time_index[i]]
+                out.append(T / self.plan[i].steps * jf(self._segment_start(i), self._p))
+            self._stiffness = ca.Function("stiffness", [self._u, self._p],
+                                          [ca.vertcat(*out) if out else ca.SX(0, 1)])
+        return np.array(self._stiffness(u, p)).ravel()
 
     def batch_pointdata(self, U: np.ndarray, P: np.ndarray) -> list[np.ndarray]:
         """Orbit samples, observables, their time derivatives, stability matrices and

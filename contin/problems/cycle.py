@@ -1,17 +1,24 @@
-"""Periodic orbit through a fixed sequence of modes: multi-segment shooting.
+"""Periodic orbit declared by its segment signature: multi-segment shooting.
 
-Unknowns, per segment ``i``: its initial state ``x0_i`` and duration ``T_i``.
-Equations, per segment: the end state lies on the segment's exit surface,
-``h_i(phi_i(x0_i, T_i)) = 0``, and the next segment starts at its image under
-the reset map, ``x0_{i+1} = R_i(phi_i(x0_i, T_i))`` (cyclically, which closes
-the orbit).  Each segment starts on a surface, which fixes the phase.
+The signature is a sequence of ``(mode, exit surface)`` pairs
+(:meth:`contin.model.HybridModel.signature`).  Unknowns, per segment ``i``: its
+initial state ``x0_i`` and duration ``T_i``.  Equations, per segment: the end state
+lies on the segment's exit surface, ``h_i(phi_i(x0_i, T_i)) = 0``, and the next
+segment starts at its image under the transition's reset map (the identity for a
+Poincaré section), ``x0_{i+1} = R_i(phi_i(x0_i, T_i))``, cyclically, which closes the
+orbit.  Each segment starts on a surface, which fixes the phase; a one-segment
+signature on a section is a smooth periodic orbit.
 
 Monitors (terminal: the orbit ceases to exist where one changes sign):
 
 * transversality ``d_i * dh_i/dt`` at each segment end, positive for a proper
   crossing; its zero is a tangential arrival (the *non-smooth fold* when the
   model labels the surface ``"fold"``);
-* each duration ``T_i`` (a segment that shrinks to nothing).
+* each duration ``T_i`` (a segment that shrinks to nothing);
+* for an exit surface restricted by ``where``: that condition at the end state.
+
+Watches (see :mod:`contin.problems.segments`): every exit surface of each segment's
+mode and every condition the mode must hold, inside the segment.
 
 Stability: Floquet multipliers of the monodromy matrix
 ``M = S_m Phi_m ... S_1 Phi_1`` with segment fundamental matrices ``Phi_i``
@@ -24,11 +31,11 @@ from typing import Mapping
 import casadi as ca
 import numpy as np
 
-from ..errors import ModelError
-from ..flow import dense_flow, flow, resolution_monitor
+from ..flow import SegmentPlan, dense_flow
 from ..model import CycleObject
 from .. import simulate
 from .base import Expressions, Monitor, Problem
+from .segments import build_segment, sampled, segment_labels
 
 
 class Cycle(Problem):
@@ -39,66 +46,86 @@ class Cycle(Problem):
         obj = m.objects[self.obj_name]
         assert isinstance(obj, CycleObject)
         self.decl = obj
-        modes = list(obj.modes)
+        self.signature = m.signature(obj)
+        modes = [mode for mode, _ in self.signature]
         self.segment_modes = modes
+        labels = segment_labels(modes)
+        self.segment_labels = labels
         n = len(m.state_names)
         k = len(modes)
-        for i, mode in enumerate(modes):
-            tr = m.transitions.get(mode)
-            nxt = modes[(i + 1) % k]
-            if tr is None or tr.target != nxt:
-                raise ModelError(f"cycle {obj.name}: mode {mode} has no transition into {nxt}")
+        if self._plan is None:
+            self._plan = tuple(SegmentPlan(self.opts.steps) for _ in modes)
         p = m.psym
         u = ca.SX.sym("u", k * (n + 1))
-        x0 = [u[i * (n + 1): i * (n + 1) + n] for i in range(k)]
+        self._x0 = x0 = [u[i * (n + 1): i * (n + 1) + n] for i in range(k)]
         T = [u[i * (n + 1) + n] for i in range(k)]
-        F, M, orbit, times, inside = [], [], [], [], []
+        self.segment_time_index = [i * (n + 1) + n for i in range(k)]
+        F, M, orbit, times, errors, watch, dense_watch = [], [], [], [], [], [], []
         Mono = ca.SX.eye(n)
         self.unknown_names = []
-        for i, mode in enumerate(modes):
-            self.unknown_names += [f"{s}0[{mode}]" for s in m.state_names] + [f"T[{mode}]"]
+        for i, ((mode, exit), label) in enumerate(zip(self.signature, labels)):
+            self.unknown_names += [f"{s}0[{label}]" for s in m.state_names] + [f"T[{label}]"]
+            surf = m.surfaces[exit]
+            nxt = modes[(i + 1) % k]
+            if surf.section:
+                reset = m.x
+            else:
+                reset = m.transition(mode, exit).reset
             f = m.vector_field(mode)
-            field = lambda x, q, f=f: f(x, q)
-            tr = m.transitions[mode]
-            surf = m.surfaces[tr.surface]
             h = ca.Function("h", [m.x, p], [surf.guard])
             hx = ca.Function("hx", [m.x, p], [ca.jacobian(surf.guard, m.x)])
-            R = ca.Function("R", [m.x, p], [tr.reset])
-            Rx = ca.Function("Rx", [m.x, p], [ca.jacobian(tr.reset, m.x)])
-            xe = flow(field, x0[i], T[i], p, self.opts)
+            R = ca.Function("R", [m.x, p], [reset])
+            Rx = ca.Function("Rx", [m.x, p], [ca.jacobian(reset, m.x)])
+            seg = build_segment(m, mode, exit, x0[i], T[i], p, self.opts, self._plan[i], i, label)
+            xe = seg.end
             xplus = R(xe, p)
             F.append(h(xe, p))
             F.append(x0[(i + 1) % k] - xplus)
+            errors.append(seg.error)
             fminus = f(xe, p)
             gx = hx(xe, p)
             M.append(surf.direction * ca.mtimes(gx, fminus))
-            M.append(T[i])
             self.monitors.append(Monitor(
-                f"transversality[{mode}->{surf.name}]", surf.tangency_label, True, "non-smooth",
-                f"arrival of {mode} on {surf.name} became tangential"))
-            self.monitors.append(Monitor(f"T[{mode}]", f"vanishing:{mode}", True, "existence",
-                                         f"duration of {mode} reached zero"))
-            jac = ca.Function("fx", [m.x, p], [ca.jacobian(m.modes[mode].field, m.x)])
-            M.append(resolution_monitor(jac, x0[i], T[i], p, self.opts))
-            self.monitors.append(Monitor(f"resolution[{mode}]", "resolution", True, "numerical",
-                                         f"segment {mode} too long for {self.opts.steps} steps"))
+                f"transversality[{label}->{exit}]", surf.tangency_label, True, "non-smooth",
+                f"arrival of {label} on {exit} became tangential"))
+            M.append(T[i])
+            self.monitors.append(Monitor(f"T[{label}]", f"vanishing:{label}", True, "existence",
+                                         f"duration of segment {label} reached zero"))
+            if surf.where is not None:
+                wfn = ca.Function("where", [m.x, p], [surf.where])
+                M.append(wfn(xe, p))
+                self.monitors.append(Monitor(
+                    f"where[{label}->{exit}]", f"switch:{exit}", True, "non-smooth",
+                    f"segment {label} arrives on the part of {exit}'s guard where {exit} "
+                    f"does not apply"))
             Phi = ca.jacobian(xe, x0[i])
-            fnext = m.vector_field(modes[(i + 1) % k])(xplus, p)
+            fnext = m.vector_field(nxt)(xplus, p)
             Rxe = Rx(xe, p)
             S = Rxe + ca.mtimes(fnext - ca.mtimes(Rxe, fminus), gx) / ca.mtimes(gx, fminus)
             Mono = ca.mtimes(ca.mtimes(S, Phi), Mono)
-            pts = dense_flow(field, x0[i], T[i], p, self.opts)
+            nodes_t = ca.horzcat(*[T[i] * j / (len(seg.nodes) - 1) for j in range(len(seg.nodes))])
+            for w, (vals, rates), expr in zip(seg.watches, seg.watch_values, seg.watch_exprs):
+                watch.append((w, vals, rates, nodes_t))
+                self.watch_exprs.append(expr)
+            field = lambda x, q, f=f: f(x, q)
+            pts = dense_flow(field, x0[i], T[i], p, self.opts, self._plan[i])
             orbit.append(ca.horzcat(*pts))
-            inside += [-surf.direction * h(q, p) for q in pts[1:-1]]
             nd = len(pts) - 1
-            times.append(ca.horzcat(*[T[i] * j / nd for j in range(nd + 1)]))
+            tt = ca.horzcat(*[T[i] * j / nd for j in range(nd + 1)])
+            times.append(tt)
+            for w, expr in zip(seg.watches, seg.watch_exprs):
+                dense_watch.append((w, *sampled(m, mode, expr, pts, p), tt))
         ex = Expressions(F=ca.vertcat(*F), M=ca.vertcat(*M), orbit=orbit, orbit_time=times,
-                         orbit_modes=modes, stability=Mono, interior=ca.vertcat(*inside))
+                         orbit_modes=modes, stability=Mono, errors=ca.vertcat(*errors),
+                         watch=watch, dense_watch=dense_watch)
         return u, ex
+
+    def _segment_start(self, i: int) -> ca.SX:
+        return self._x0[i]
 
     def guess(self, values: Mapping[str, float]) -> np.ndarray:
         x = np.asarray(self.decl.guess(values), dtype=float)
-        return simulate.cycle_guess(self.model, self.decl.modes, x, values, name=self.obj_name)
+        return simulate.cycle_guess(self.model, self.signature, x, values, name=self.obj_name)
 
     def stabilities(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         good = np.all(np.isfinite(S), axis=(1, 2))
@@ -119,8 +146,7 @@ class Cycle(Problem):
         return stable, mu
 
     def scalars(self, u: np.ndarray) -> dict[str, float]:
-        n = len(self.model.state_names)
-        k = len(self.segment_modes)
-        out = {f"time:{mode}": float(u[i * (n + 1) + n]) for i, mode in enumerate(self.segment_modes)}
-        out["period"] = float(sum(u[i * (n + 1) + n] for i in range(k)))
+        out = {f"time:{label}": float(u[j]) for label, j in
+               zip(self.segment_labels, self.segment_time_index)}
+        out["period"] = float(sum(u[j] for j in self.segment_time_index))
         return out

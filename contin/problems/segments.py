@@ -1,0 +1,221 @@
+"""Parts problems are composed from: one shooting segment of a mode, and what it watches.
+
+A segment is the flow of one mode from ``x0`` over an unknown time ``T``,
+integrated with its own :class:`~contin.flow.SegmentPlan`.  It provides
+
+* its macro-step states (the last one is the end state) and its error estimate,
+* its *watches*: every surface through which its mode can be left (the mode's
+  exits, the segment's own exit among them) and every condition the mode declares
+  must hold (``holds``).  Each is a signed value ``s`` that must stay positive in
+  the segment's interior; its values and time derivatives at the macro-step nodes
+  are returned to the continuation, which takes the minimum of their cubic Hermite
+  interpolant after every step (:func:`interior_minimum`) and locates the first
+  touching of zero (:func:`touching`).
+
+Segment labels: the mode's name where the mode appears once in a signature, else
+``mode.k`` for its k-th occurrence (:func:`segment_labels`).
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections import Counter
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..flow import EXACT, IntegrationOptions, SegmentPlan, is_constant, segment_flow
+from ..model import HybridModel
+
+
+def segment_labels(modes: Sequence[str]) -> list[str]:
+    """``["slip", "stick"]`` stays; ``["free", "free"]`` becomes ``["free.1", "free.2"]``."""
+    count = Counter(modes)
+    seen: Counter = Counter()
+    out = []
+    for m in modes:
+        seen[m] += 1
+        out.append(m if count[m] == 1 else f"{m}.{seen[m]}")
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Watch:
+    """A value that must stay positive inside segment ``segment``.
+
+    ``kind`` is ``"surface"`` (``-direction * guard`` of an exit surface of the mode)
+    or ``"condition"`` (a ``holds`` expression of the mode).  ``own_exit`` marks the
+    segment's own exit surface, which the segment reaches at its end (its last
+    interval is left to the exit's transversality monitor).
+    """
+
+    segment: int
+    segment_label: str
+    name: str
+    label: str
+    kind: str
+    own_exit: bool
+
+    @property
+    def message(self) -> str:
+        what = f"surface {self.name}" if self.kind == "surface" else f"condition {self.name}"
+        return f"the orbit touches {what} inside segment {self.segment_label}"
+
+
+@dataclasses.dataclass
+class Segment:
+    """The symbolic parts of one segment (see the module docstring)."""
+
+    index: int
+    label: str
+    mode: str
+    nodes: list[ca.SX]
+    error: ca.SX
+    watches: list[Watch]
+    watch_values: list[tuple[ca.SX, ca.SX]]     # per watch: (values, rates) at the nodes, rows
+    watch_exprs: list[ca.SX]                    # per watch: its signed value in the model's states
+
+    @property
+    def end(self) -> ca.SX:
+        return self.nodes[-1]
+
+
+def watched(model: HybridModel, mode: str, exit: str | None, index: int,
+            label: str) -> list[tuple[Watch, ca.SX]]:
+    """The watches of a segment of ``mode`` ending on ``exit`` and their signed values
+    as expressions of the model's states."""
+    out = []
+    for tr in model.exits(mode):
+        s = model.surfaces[tr.surface]
+        out.append((Watch(index, label, s.name, s.tangency_label, "surface", tr.surface == exit),
+                    -s.direction * s.guard))
+    for name, expr in model.modes[mode].holds:
+        out.append((Watch(index, label, name, name, "condition", False), expr))
+    return out
+
+
+def build_segment(model: HybridModel, mode: str, exit: str | None, x0: ca.SX, T: ca.SX,
+                  p: ca.SX, opts: IntegrationOptions, plan: SegmentPlan, index: int,
+                  label: str) -> Segment:
+    """Flow, error estimate and watches of one segment."""
+    f = model.vector_field(mode)
+    field = lambda x, q, f=f: f(x, q)
+    nodes, err = segment_flow(field, x0, T, p, opts, plan)
+    values, watches, exprs = [], [], []
+    for w, expr in watched(model, mode, exit, index, label):
+        watches.append(w)
+        exprs.append(expr)
+        values.append(sampled(model, mode, expr, nodes, p))
+    return Segment(index, label, mode, nodes, err, watches, values, exprs)
+
+
+def sampled(model: HybridModel, mode: str, expr: ca.SX, states: list[ca.SX],
+            p: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Rows of ``expr`` and its rate along the flow of ``mode`` at ``states``."""
+    fn = ca.Function("w", [model.x, model.psym],
+                     [expr, ca.jtimes(expr, model.x, model.modes[mode].field)])
+    vals, rates = zip(*[fn(q, p) for q in states])
+    return ca.horzcat(*vals), ca.horzcat(*rates)
+
+
+def plan_scheme(model: HybridModel, mode: str, plan: SegmentPlan) -> SegmentPlan:
+    """A constant vector field is integrated exactly, whatever was planned."""
+    n, m = len(model.state_names), len(model.parameters)
+    f = model.vector_field(mode)
+    if is_constant(lambda x, q: f(x, q), n, m):
+        return SegmentPlan(plan.steps, EXACT)
+    return plan
+
+
+def interior_minimum(t: np.ndarray, s: np.ndarray, sd: np.ndarray,
+                     own_exit: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum over the interior of a segment of the cubic Hermite interpolant of the
+    node values ``s`` and rates ``sd`` (last axis: nodes at times ``t``), and where it is.
+
+    The end nodes are excluded (a segment starts or ends on its surfaces); for the
+    segment's own exit the last interval is too (a tangential arrival there is the
+    exit's transversality monitor, not an interior touching).
+    """
+    t, s, sd = (np.asarray(a, float) for a in np.broadcast_arrays(t, s, sd))
+    n = s.shape[-1]
+    best = np.full(s.shape[:-1], np.inf)
+    where = np.full(s.shape[:-1], np.nan)
+    if n > 2:
+        inner = s[..., 1:-1]
+        j = np.argmin(inner, axis=-1)
+        best = np.take_along_axis(inner, j[..., None], -1)[..., 0]
+        where = np.take_along_axis(t[..., 1:-1], j[..., None], -1)[..., 0]
+    last = n - 2 if own_exit else n - 1          # intervals [0, last)
+    if last <= 0:
+        return best, where
+    t0, t1 = t[..., :last], t[..., 1:last + 1]
+    h = t1 - t0
+    g0, g1 = s[..., :last], s[..., 1:last + 1]
+    m0, m1 = sd[..., :last] * h, sd[..., 1:last + 1] * h
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
+        b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
+        c = m0
+        disc = b * b - 4 * a * c
+        sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+        r = np.stack([(-b + sq) / (2 * a), (-b - sq) / (2 * a), np.where(a == 0, -c / b, np.nan)])
+        ok = np.isfinite(r) & (r > 1e-9) & (r < 1 - 1e-9) & (h > 0)
+        r = np.where(ok, r, 0.5)
+        v = ((2 * r**3 - 3 * r**2 + 1) * g0 + (r**3 - 2 * r**2 + r) * m0
+             + (-2 * r**3 + 3 * r**2) * g1 + (r**3 - r**2) * m1)
+        v = np.where(ok, v, np.inf)
+        tt = t0 + r * h
+    v = np.moveaxis(v, 0, -2).reshape(*v.shape[1:-1], -1)       # (..., 3 * intervals)
+    tt = np.moveaxis(np.broadcast_to(tt, r.shape), 0, -2).reshape(v.shape)
+    if v.shape[-1]:
+        j = np.argmin(v, axis=-1)
+        vm = np.take_along_axis(v, j[..., None], -1)[..., 0]
+        tm = np.take_along_axis(tt, j[..., None], -1)[..., 0]
+        better = vm < best
+        best = np.where(better, vm, best)
+        where = np.where(better, tm, where)
+    return best, where
+
+
+def interior_minimum_sx(t: ca.SX, s: ca.SX, sd: ca.SX, own_exit: bool) -> tuple[ca.SX, ca.SX]:
+    """:func:`interior_minimum` as a CasADi expression of node rows ``t``, ``s``, ``sd``
+    (evaluated with the kernel, never differentiated)."""
+    n = s.shape[1]
+    inf = ca.SX(np.inf)
+    best, at = inf, ca.SX(np.nan)
+    for j in range(1, n - 1):
+        better = s[j] < best
+        best, at = ca.if_else(better, s[j], best), ca.if_else(better, t[j], at)
+    last = n - 2 if own_exit else n - 1
+    for k in range(max(last, 0)):
+        h = t[k + 1] - t[k]
+        g0, g1, m0, m1 = s[k], s[k + 1], sd[k] * h, sd[k + 1] * h
+        a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
+        b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
+        c = m0
+        disc = b * b - 4 * a * c
+        sq = ca.sqrt(ca.fmax(disc, 0))
+        nz = ca.fabs(a) > 0
+        a_ = ca.if_else(nz, a, 1)
+        b_ = ca.if_else(ca.fabs(b) > 0, b, 1)
+        for r, ok in (((-b + sq) / (2 * a_), nz), ((-b - sq) / (2 * a_), nz),
+                      (-c / b_, ca.logic_and(ca.logic_not(nz), ca.fabs(b) > 0))):
+            valid = ca.logic_and(ca.logic_and(ok, disc >= 0),
+                                 ca.logic_and(r > 1e-9, r < 1 - 1e-9))
+            rs = ca.if_else(valid, r, 0.5)
+            v = ((2 * rs**3 - 3 * rs**2 + 1) * g0 + (rs**3 - 2 * rs**2 + rs) * m0
+                 + (-2 * rs**3 + 3 * rs**2) * g1 + (rs**3 - rs**2) * m1)
+            better = ca.logic_and(valid, v < best)
+            best, at = ca.if_else(better, v, best), ca.if_else(better, t[k] + rs * h, at)
+    return best, at
+
+
+def touching(model: HybridModel, seg_mode: str, expr: ca.SX, x0: ca.SX, tau: ca.SX, p: ca.SX,
+             opts: IntegrationOptions, plan: SegmentPlan) -> ca.SX:
+    """``[s, ds/dt]`` at time ``tau`` of a segment from ``x0`` (integrated with the
+    segment's plan over ``[0, tau]``): both vanish where the orbit touches ``s = 0``."""
+    f = model.vector_field(seg_mode)
+    xs, _ = segment_flow(lambda x, q: f(x, q), x0, tau, p, opts, plan)
+    fn = ca.Function("s", [model.x, model.psym],
+                     [ca.vertcat(expr, ca.jtimes(expr, model.x, model.modes[seg_mode].field))])
+    return fn(xs[-1], p)
