@@ -51,7 +51,7 @@ class IntegrationOptions:
         Samples per segment for orbit summaries (max/min) and plotted orbits
         (default 64, order-8 steps); never fewer than twice the segment's steps.
     tolerance : float
-        Largest accepted error estimate of a segment (default 1e-10, allowed 1e-14 to 1e-3).
+        Largest accepted error estimate of a segment (default 1e-11, allowed 1e-14 to 1e-3).
     max_steps : int
         Most macro steps a segment may get (default 768).  A segment that needs more is
         refused with a message naming this option.
@@ -67,7 +67,7 @@ class IntegrationOptions:
     dense_sequence: tuple[int, ...] = (2, 4, 6, 8)
     resolution: float = 2.0
     max_steps: int = 768
-    tolerance: float = 1e-10
+    tolerance: float = 1e-11
     stiff_sequence: tuple[int, ...] = (2, 6, 10, 14, 22)
 
     def __post_init__(self) -> None:

@@ -60,10 +60,11 @@ def _fns(model: HybridModel, mode: str) -> _Exits:
 
 
 #: Most vector-field evaluations one simulated segment may take (a liveness bound: an
-#: orbit that needs more is taken as never arriving); the explicit method gets
-#: EXPLICIT_EVALUATIONS of them before the segment is taken as stiff (implicit method).
+#: orbit that needs more is taken as never arriving).
 MAX_EVALUATIONS = 400_000
-EXPLICIT_EVALUATIONS = 50_000
+#: A start whose fastest decay rate exceeds this many times its rotation rate (or its
+#: slowest rate) is integrated with the implicit method (Radau) instead of DOP853.
+STIFFNESS_RATIO = 100.0
 
 
 class _Budget(Exception):
@@ -90,15 +91,22 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
     pv = model.pvec(values)
     x0 = np.asarray(x0, float)
     rot = 0.0       # the fastest rotation rate |Im lambda| of the linearisation at the start
-    if periods or settle:
-        J = fx.jac(x0, pv).reshape((fx.n, fx.n), order="F")
-        if np.all(np.isfinite(J)):
-            rot = float(np.max(np.abs(np.linalg.eigvals(J).imag), initial=0.0))
-    if periods and rot > 0:
-        # no more than `periods` natural periods 2 pi / |Im lambda|: an orbit still on its
-        # way after that many oscillations is taken as never arriving (a non-oscillating
-        # flow is bounded by MAX_EVALUATIONS only)
-        t_max = min(t_max, periods * 2 * np.pi / rot)
+    stiff = False
+    J = fx.jac(x0, pv).reshape((fx.n, fx.n), order="F")
+    if np.all(np.isfinite(J)):
+        lam = np.linalg.eigvals(J)
+        rot = float(np.max(np.abs(lam.imag), initial=0.0))
+        decay = float(np.max(-lam.real, initial=0.0))
+        size = np.abs(lam)
+        slow = float(np.min(size[size > 1e-12 * max(1.0, size.max())], initial=np.inf))
+        stiff = decay > STIFFNESS_RATIO * (rot if rot > 0 else slow)
+    # no more than `periods` natural periods 2 pi / r, r = |f_x|_F (for a stiff start, whose
+    # fast decay says nothing of its period: the rotation rate |Im lambda|): an orbit still
+    # on its way after that many is taken as never arriving (a flow without either is
+    # bounded by MAX_EVALUATIONS only)
+    rate = rot if stiff else (float(np.linalg.norm(J)) if np.all(np.isfinite(J)) else 0.0)
+    if periods and rate > 0:
+        t_max = min(t_max, periods * 2 * np.pi / rate)
     if surface is None:
         names = list(fx.exits)
     else:
@@ -108,14 +116,14 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
 
     def rhs(t, y):
         count[0] += 1
-        if count[0] > (EXPLICIT_EVALUATIONS if method == "DOP853" else MAX_EVALUATIONS):
+        if count[0] > MAX_EVALUATIONS:
             raise _Budget
         return sgn * fx.field(y, pv)
 
     def jac(t, y):
         return sgn * fx.jac(y, pv).reshape((fx.n, fx.n), order="F")
 
-    method = "DOP853"
+    method = "Radau" if stiff else "DOP853"
 
     big = 1e8 * (1.0 + float(np.max(np.abs(x0))))
     ts, xs = [np.array([0.0])], [x0[:, None]]
@@ -171,10 +179,9 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
             sol = solve_ivp(rhs, (t_now, t_max), x, method=method, rtol=rtol, atol=atol,
                             events=events + turns + extra, dense_output=bool(names), **kw)
         except _Budget:
-            if method == "Radau":
-                break
-            method, count[0] = "Radau", 0       # stiff: the implicit method from here
-            continue
+            break
+        except (ValueError, ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError):
+            break                               # non-finite states: the orbit escapes
         t, X = sol.t, sol.y
         m = len(names)
         # the first crossing: a terminal event, or a turning point beyond a surface
