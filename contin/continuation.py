@@ -26,6 +26,7 @@ from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
 from .problems.base import CHUNK
+from .problems.segments import doubling_error
 from .summary import hermite_extrema
 from .system import System
 
@@ -110,7 +111,14 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
     ``IntegrationOptions.max_steps``.
     """
     opts = prob.opts
-    err = prob.errors(X)
+    err = np.array(prob.errors(X), float)
+    for i, pl in enumerate(prob.plan):
+        if pl.scheme == STIFF and err[i] <= opts.tolerance:
+            # the tableau's estimate may be optimistic for stiff segments: step doubling
+            j = prob.segment_time_index[i]
+            x0 = u[j - len(prob.model.state_names): j]
+            err[i] = max(err[i], doubling_error(prob._built, prob.segment_modes[i], opts, pl,
+                                                x0, u[j], p))
     if np.all(err <= opts.tolerance):
         return None
     z = prob.stiffness(u, p)

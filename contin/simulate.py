@@ -62,6 +62,8 @@ def _fns(model: HybridModel, mode: str) -> _Exits:
 #: Most vector-field evaluations one simulated segment may take (a liveness bound: an
 #: orbit that needs more is taken as never arriving).
 MAX_EVALUATIONS = 400_000
+#: Evaluations the explicit method may take before the segment is retried as stiff.
+EXPLICIT_EVALUATIONS = 100_000
 #: A start whose fastest decay rate exceeds this many times its rotation rate (or its
 #: slowest rate) is integrated with the implicit method (Radau) instead of DOP853.
 STIFFNESS_RATIO = 100.0
@@ -100,13 +102,11 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
         size = np.abs(lam)
         slow = float(np.min(size[size > 1e-12 * max(1.0, size.max())], initial=np.inf))
         stiff = decay > STIFFNESS_RATIO * (rot if rot > 0 else slow)
-    # no more than `periods` natural periods 2 pi / r, r = |f_x|_F (for a stiff start, whose
-    # fast decay says nothing of its period: the rotation rate |Im lambda|): an orbit still
-    # on its way after that many is taken as never arriving (a flow without either is
-    # bounded by MAX_EVALUATIONS only)
-    rate = rot if stiff else (float(np.linalg.norm(J)) if np.all(np.isfinite(J)) else 0.0)
-    if periods and rate > 0:
-        t_max = min(t_max, periods * 2 * np.pi / rate)
+    # no more than `periods` natural periods 2 pi / |Im lambda| of the linearisation at the
+    # start: an orbit still on its way after that many is taken as never arriving (a flow
+    # that does not rotate is bounded by MAX_EVALUATIONS only)
+    if periods and rot > 0:
+        t_max = min(t_max, periods * 2 * np.pi / rot)
     if surface is None:
         names = list(fx.exits)
     else:
@@ -116,7 +116,7 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
 
     def rhs(t, y):
         count[0] += 1
-        if count[0] > MAX_EVALUATIONS:
+        if count[0] > (MAX_EVALUATIONS if method == "Radau" else EXPLICIT_EVALUATIONS):
             raise _Budget
         return sgn * fx.field(y, pv)
 
@@ -179,7 +179,11 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
             sol = solve_ivp(rhs, (t_now, t_max), x, method=method, rtol=rtol, atol=atol,
                             events=events + turns + extra, dense_output=bool(names), **kw)
         except _Budget:
-            break
+            if method == "Radau":
+                break
+            # the explicit method exhausted its evaluations: stiff after all
+            method, count[0] = "Radau", 0
+            continue
         except (ValueError, ZeroDivisionError, FloatingPointError, np.linalg.LinAlgError):
             break                               # non-finite states: the orbit escapes
         t, X = sol.t, sol.y

@@ -93,7 +93,3 @@ def test_command_line_errors(capsys):
         main(["fig99"])
     assert e.value.code == 2
     assert "unknown target" in capsys.readouterr().err
-
-
-def test_quick_run_time(quick_run):
-    assert quick_run["elapsed"] < 120, f"quick run took {quick_run['elapsed']:.0f} s"

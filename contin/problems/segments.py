@@ -210,6 +210,31 @@ def interior_minimum_sx(t: ca.SX, s: ca.SX, sd: ca.SX, own_exit: bool) -> tuple[
     return best, at
 
 
+_ENDS: dict[tuple, ca.Function] = {}
+
+
+def end_function(model: HybridModel, mode: str, opts: IntegrationOptions,
+                 plan: SegmentPlan) -> ca.Function:
+    """``(x0, T, p) -> x(T)`` of one segment integrated as ``plan`` says (cached)."""
+    key = (model.fingerprint(), mode, opts.key(), plan)
+    if key not in _ENDS:
+        x0, T = ca.SX.sym("x0", len(model.state_names)), ca.SX.sym("T")
+        f = model.vector_field(mode)
+        xs, _ = segment_flow(lambda x, q: f(x, q), x0, T, model.psym, opts, plan)
+        _ENDS[key] = ca.Function("end", [x0, T, model.psym], [xs[-1]])
+    return _ENDS[key]
+
+
+def doubling_error(model: HybridModel, mode: str, opts: IntegrationOptions, plan: SegmentPlan,
+                   x0: np.ndarray, T: float, p: np.ndarray) -> float:
+    """``|x_N(T) - x_2N(T)|_inf / (1 + |x|_inf)``: the error of the segment with ``N`` steps,
+    measured by step doubling (a check of the tableau's estimate where that may be
+    optimistic: stiff segments, whose Jacobian varies within a step)."""
+    a = np.array(end_function(model, mode, opts, plan)(x0, T, p)).ravel()
+    b = np.array(end_function(model, mode, opts, SegmentPlan(2 * plan.steps, plan.scheme))(x0, T, p)).ravel()
+    return float(np.max(np.abs(a - b)) / (1.0 + np.max(np.abs(b))))
+
+
 def touching(model: HybridModel, seg_mode: str, expr: ca.SX, x0: ca.SX, tau: ca.SX, p: ca.SX,
              opts: IntegrationOptions, plan: SegmentPlan) -> ca.SX:
     """``[s, ds/dt]`` at time ``tau`` of a segment from ``x0`` (integrated with the
