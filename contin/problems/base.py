@@ -24,7 +24,7 @@ import numpy as np
 from .. import compiled
 from ..flow import IntegrationOptions, SegmentPlan
 from ..model import HybridModel
-from .segments import Watch, interior_minimum, interior_minimum_sx, touching
+from .segments import Watch, interior_minimum, lower_bound_sx, touching
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,8 +94,9 @@ class Problem:
         self.plan = tuple(self._plan or ())
         errors = ex.errors if ex.errors is not None else ca.SX(0, 1)
         self.watches: list[Watch] = [w for w, *_ in (ex.watch or [])]
-        mins = [ca.vertcat(*interior_minimum_sx(t, v, r, w.own_exit)) for w, v, r, t in (ex.watch or [])]
-        extra = [errors] + mins
+        self.watch_nodes = [int(v.shape[1]) for _, v, _, _ in (ex.watch or [])]
+        bounds = [lower_bound_sx(t, v, r, w.own_exit) for w, v, r, t in (ex.watch or [])]
+        extra = [errors] + bounds + [ca.vertcat(v.T, r.T, t.T) for _, v, r, t in (ex.watch or [])]
         self._extra = ca.vertcat(*extra)
         self.n_extra = int(self._extra.shape[0])
         self._touch: dict[int, ca.Function] = {}
@@ -205,18 +206,32 @@ class Problem:
         return extra[: len(self.segment_modes)] if len(extra) else np.zeros(0)
 
     def watch_minima(self, extra: np.ndarray, dense: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Interior minimum of every watch and its time in the segment: from a kernel's
-        extra outputs (computed there from the macro-step nodes), or, with ``dense``, from
-        point data ``H`` with points along the last axis (arrays of shape (watches, points))."""
-        if not dense:
+        """Interior minimum of every watch and its time in the segment, from a kernel's
+        extra outputs (the watches' values and rates at the macro-step nodes), or, with
+        ``dense``, from point data ``H`` with points along the last axis (arrays of shape
+        (watches, points)).
+
+        From the kernel, a watch whose cubic Hermite interpolant is bounded away from zero
+        gets that positive lower bound (and time NaN) instead of its exact minimum: only
+        the sign matters there, and the exact minimum is computed where it is near zero.
+        """
+        nw = len(self.watches)
+        if dense:
+            sizes, c, lb = self.dense_watch_nodes, 0, None
+        else:
             c = len(self.segment_modes)
-            k = len(self.watches)
-            return extra[c:c + 2 * k:2], extra[c + 1:c + 2 * k:2]
+            sizes, lb = self.watch_nodes, extra[c:c + nw]
+            c += nw
+            if np.all(lb > 0):
+                return lb, np.full(nw, np.nan)
         mins, times = [], []
-        c = 0
-        for w, k in zip(self.watches, self.dense_watch_nodes):
-            v, r, t = extra[c:c + k], extra[c + k:c + 2 * k], extra[c + 2 * k:c + 3 * k]
-            c += 3 * k
+        for k, (w, n) in enumerate(zip(self.watches, sizes)):
+            v, r, t = extra[c:c + n], extra[c + n:c + 2 * n], extra[c + 2 * n:c + 3 * n]
+            c += 3 * n
+            if lb is not None and lb[k] > 0:
+                mins.append(lb[k])
+                times.append(np.nan)
+                continue
             lo, at = interior_minimum(np.moveaxis(t, 0, -1), np.moveaxis(v, 0, -1),
                                       np.moveaxis(r, 0, -1), w.own_exit)
             mins.append(lo)

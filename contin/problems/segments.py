@@ -18,6 +18,7 @@ Segment labels: the mode's name where the mode appears once in a signature, else
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import Counter
 from typing import Sequence
 
@@ -177,37 +178,96 @@ def interior_minimum(t: np.ndarray, s: np.ndarray, sd: np.ndarray,
     return best, where
 
 
-def interior_minimum_sx(t: ca.SX, s: ca.SX, sd: ca.SX, own_exit: bool) -> tuple[ca.SX, ca.SX]:
-    """:func:`interior_minimum` as a CasADi expression of node rows ``t``, ``s``, ``sd``
-    (evaluated with the kernel, never differentiated)."""
-    n = s.shape[1]
-    inf = ca.SX(np.inf)
-    best, at = inf, ca.SX(np.nan)
-    for j in range(1, n - 1):
-        better = s[j] < best
-        best, at = ca.if_else(better, s[j], best), ca.if_else(better, t[j], at)
-    last = n - 2 if own_exit else n - 1
-    for k in range(max(last, 0)):
-        h = t[k + 1] - t[k]
-        g0, g1, m0, m1 = s[k], s[k + 1], sd[k] * h, sd[k + 1] * h
-        a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
-        b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
-        c = m0
+def _interval_minimum(h: float, g0: float, g1: float, d0: float, d1: float) -> float:
+    """Smallest value of the cubic Hermite interpolant at its interior critical points on
+    an interval (inf if it has none there)."""
+    m0, m1 = d0 * h, d1 * h
+    a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
+    b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
+    c = m0
+    roots = []
+    if a != 0:
         disc = b * b - 4 * a * c
-        sq = ca.sqrt(ca.fmax(disc, 0))
-        nz = ca.fabs(a) > 0
-        a_ = ca.if_else(nz, a, 1)
-        b_ = ca.if_else(ca.fabs(b) > 0, b, 1)
-        for r, ok in (((-b + sq) / (2 * a_), nz), ((-b - sq) / (2 * a_), nz),
-                      (-c / b_, ca.logic_and(ca.logic_not(nz), ca.fabs(b) > 0))):
-            valid = ca.logic_and(ca.logic_and(ok, disc >= 0),
-                                 ca.logic_and(r > 1e-9, r < 1 - 1e-9))
-            rs = ca.if_else(valid, r, 0.5)
-            v = ((2 * rs**3 - 3 * rs**2 + 1) * g0 + (rs**3 - 2 * rs**2 + rs) * m0
-                 + (-2 * rs**3 + 3 * rs**2) * g1 + (rs**3 - rs**2) * m1)
-            better = ca.logic_and(valid, v < best)
-            best, at = ca.if_else(better, v, best), ca.if_else(better, t[k] + rs * h, at)
-    return best, at
+        if disc >= 0:
+            q = math.sqrt(disc)
+            roots = [(-b + q) / (2 * a), (-b - q) / (2 * a)]
+    elif b != 0:
+        roots = [-c / b]
+    best = math.inf
+    for r in roots:
+        if 1e-9 < r < 1 - 1e-9:
+            v = ((2 * r**3 - 3 * r**2 + 1) * g0 + (r**3 - 2 * r**2 + r) * m0
+                 + (-2 * r**3 + 3 * r**2) * g1 + (r**3 - r**2) * m1)
+            best = min(best, v)
+    return best
+
+
+def lower_bound(t: np.ndarray, s: np.ndarray, sd: np.ndarray, own_exit: bool) -> float:
+    """A lower bound of :func:`interior_minimum` for one segment's nodes, cheap where the
+    watch is far from zero: the interior nodes' values, the exact minimum on the intervals
+    next to an end node (where a segment starts or ends on the surface), and on the other
+    intervals ``min(s0, s1) - 4/27 h (|s0'| + |s1'|)``, below which the cubic Hermite
+    interpolant never falls."""
+    n = s.shape[0]
+    last = n - 2 if own_exit else n - 1            # intervals [0, last)
+    if last <= 0:
+        return math.inf
+    inner = float(np.min(s[1:n - 1], initial=math.inf))
+    h = np.diff(t[:last + 1])
+    ends = {0} | ({last - 1} if not own_exit else set())
+    best = inner
+    for k in ends:
+        best = min(best, _interval_minimum(float(h[k]), float(s[k]), float(s[k + 1]),
+                                           float(sd[k]), float(sd[k + 1])))
+    if last > 2 or (last == 2 and own_exit):
+        lo = 1
+        hi = last - 1 if not own_exit else last
+        if hi > lo:
+            mid = np.minimum(s[lo:hi], s[lo + 1:hi + 1]) - (4.0 / 27.0) * h[lo:hi] * (
+                np.abs(sd[lo:hi]) + np.abs(sd[lo + 1:hi + 1]))
+            best = min(best, float(mid.min()))
+    return best
+
+
+def _interval_minimum_sx(h, g0, g1, d0, d1) -> ca.SX:
+    """:func:`_interval_minimum` as a CasADi expression (evaluated, never differentiated)."""
+    m0, m1 = d0 * h, d1 * h
+    a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
+    b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
+    c = m0
+    disc = b * b - 4 * a * c
+    sq = ca.sqrt(ca.fmax(disc, 0))
+    nz = ca.fabs(a) > 0
+    a_ = ca.if_else(nz, a, 1)
+    b_ = ca.if_else(ca.fabs(b) > 0, b, 1)
+    best = ca.SX(np.inf)
+    for r, ok in (((-b + sq) / (2 * a_), ca.logic_and(nz, disc >= 0)),
+                  ((-b - sq) / (2 * a_), ca.logic_and(nz, disc >= 0)),
+                  (-c / b_, ca.logic_and(ca.logic_not(nz), ca.fabs(b) > 0))):
+        valid = ca.logic_and(ok, ca.logic_and(r > 1e-9, r < 1 - 1e-9))
+        rs = ca.if_else(valid, r, 0.5)
+        v = ((2 * rs**3 - 3 * rs**2 + 1) * g0 + (rs**3 - 2 * rs**2 + rs) * m0
+             + (-2 * rs**3 + 3 * rs**2) * g1 + (rs**3 - rs**2) * m1)
+        best = ca.if_else(valid, ca.fmin(best, v), best)
+    return best
+
+
+def lower_bound_sx(t: ca.SX, s: ca.SX, sd: ca.SX, own_exit: bool) -> ca.SX:
+    """:func:`lower_bound` as a CasADi expression of node rows (computed with the kernel,
+    so that the continuation's Python loop only compares numbers)."""
+    n = s.shape[1]
+    last = n - 2 if own_exit else n - 1
+    if last <= 0:
+        return ca.SX(np.inf)
+    terms = [s[j] for j in range(1, n - 1)]
+    ends = {0} | ({last - 1} if not own_exit else set())
+    for k in range(last):
+        h = t[k + 1] - t[k]
+        if k in ends:
+            terms.append(_interval_minimum_sx(h, s[k], s[k + 1], sd[k], sd[k + 1]))
+        else:
+            terms.append(ca.fmin(s[k], s[k + 1]) - (4.0 / 27.0) * h * (ca.fabs(sd[k]) + ca.fabs(sd[k + 1])))
+    return ca.mmin(ca.vertcat(*terms))
 
 
 _ENDS: dict[tuple, ca.Function] = {}
