@@ -62,8 +62,14 @@ class Trace:
     refine_at: np.ndarray | None = None  # accuracy stop: the point whose error estimate was too large
 
 
-def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: int):
+def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: int,
+           fused: np.ndarray | None = None):
     """Solve ``[G(z); b(z)] = 0`` from ``z``; ``border(z, M, M_y) -> (value, gradient)``.
+
+    With ``fused`` (the unit tangent ``t`` of a pseudo-arclength step, whose border is
+    ``t . (z - z_start) / s``), the first iterations run in one call of the system's fused
+    corrector (:meth:`System.correct`); where they do not converge, the iterations here
+    start again from ``z``.
 
     Returns ``(z, iterations, G_y, M, X)`` with ``G_y``, the monitors ``M`` and the extra
     outputs ``X`` from the last evaluation (one update before ``z``: off by the order of
@@ -72,6 +78,12 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
     """
     s = system.scale
     prev = math.inf
+    if fused is not None:
+        zf, done, J, M, X, ok = system.correct(z, fused, tol)
+        if ok:
+            return zf, done, J, M, X
+        # not converged in the fused iterations: Newton's method from the start, as without
+        # fusion (a hard step is decided exactly as before)
     for it in range(1, max_iter + 1):
         G, J, M, Mj, X = system.evaluate(z)
         b, bg = border(z, M, Mj)
@@ -258,7 +270,8 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         y_pred = y + ds * t * s
         arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
         try:
-            z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol, opts.max_newton)
+            z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol, opts.max_newton,
+                                       fused=t)
             t_new = tangent(Jz, s, t)
             turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
             moved = np.linalg.norm((z - y_pred) / s)

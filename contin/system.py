@@ -12,9 +12,35 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+import casadi as ca
+
 from . import compiled
 from .model import HybridModel
 from .problems.base import Monitor, Problem
+
+
+#: Newton iterations fused into one call of the corrector function (the pendulum's
+#: points converge in two; more are done by Python iterations after it).
+CORRECTOR_ITERATIONS = 2
+
+
+class _Buffered:
+    """Zero-copy evaluation of a function of dense column inputs with one dense column
+    output (CasADi's buffer interface)."""
+
+    def __init__(self, fn: ca.Function) -> None:
+        self._buf, self._eval = fn.buffer()
+        self._args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._res = np.zeros(fn.nnz_out(0))
+        for i, a in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(self._res))
+
+    def __call__(self, *args: np.ndarray) -> np.ndarray:
+        for a, v in zip(self._args, args):
+            a[:] = v
+        self._eval()
+        return self._res.copy()
 
 
 class System:
@@ -55,8 +81,10 @@ class System:
         for j, (name, i) in enumerate(zip(self.free, self.free_idx)):
             self.scale[self.n_u + j] = max(1.0, abs(self.p[i]), abs(self.spans.get(name, 0.0)) / 10)
         self.evaluations = 0
-        self._kernel = compiled.Evaluator(problem.kernel(tuple(self.free_idx), tuple(self.pinned)))
+        self._kernel_fn = problem.kernel(tuple(self.free_idx), tuple(self.pinned))
+        self._kernel = compiled.Evaluator(self._kernel_fn)
         self._n_active = len(self.active)
+        self._corrector: _Buffered | None = None
 
     @property
     def monitors(self) -> list[Monitor]:
@@ -79,15 +107,69 @@ class System:
             return str(e)
         return None
 
-    def evaluate(self, y: np.ndarray):
-        """``(G, G_y, M, M_y, X)`` at ``y`` for the active monitors (one CasADi call);
-        ``X`` holds the problem's extra outputs (segment error estimates and watch values,
-        see :meth:`Problem.errors` and :meth:`Problem.watch_minima`)."""
-        self.evaluations += 1
-        out = self._kernel(y[: self.n_u], self.params(y))
+    def _split(self, out: np.ndarray):
         n, d, m = self.n_eq, self.dim, self._n_active
         G = out[:n]
         J = out[n: n + n * d].reshape((n, d), order="F")
         o = n + n * d
         e = o + m + m * d
         return G, J, out[o: o + m], out[o + m: e].reshape((m, d), order="F"), out[e:]
+
+    def correct(self, y_pred: np.ndarray, t: np.ndarray, tol: float):
+        """``CORRECTOR_ITERATIONS`` Newton iterations on ``[G(z); t.(z - y_pred)/s] = 0``
+        from ``y_pred`` in one call of one CasADi function (kernel evaluations, bordered
+        solves and updates fused; no Python work per iteration).
+
+        Returns ``(z, iterations, G_y, M, X, converged)`` as :func:`newton` does (the
+        derivatives and monitors from the last evaluation); ``converged`` says whether
+        the scaled update (or Deuflhard's estimate of the error left after it) met
+        ``tol``; if not, the caller goes on with Python Newton iterations from ``z``.
+        """
+        if self._corrector is None:
+            # an MX function around the (compiled or virtual-machine) kernel
+            self._corrector = _Buffered(self._corrector_function(CORRECTOR_ITERATIONS))
+        k = CORRECTOR_ITERATIONS
+        out = self._corrector(y_pred, t, self.scale, self.p)
+        self.evaluations += k
+        d = self.dim
+        z, steps = out[:d], out[d:d + k]
+        G, J, M, Mj, X = self._split(out[d + k:])
+        if not np.all(np.isfinite(out)):
+            return z, k, J, M, X, False
+        bound = tol * (1.0 + float(np.max(np.abs(z / self.scale))))
+        prev = np.inf
+        for i, step in enumerate(steps):
+            theta = step / prev
+            if step <= bound or (i > 0 and theta < 0.5 and theta / (1 - theta) * step <= bound):
+                return z, k, J, M, X, True
+            prev = step
+        return z, k, J, M, X, False
+
+    def _corrector_function(self, iterations: int) -> ca.Function:
+        d, n_u = self.dim, self.n_u
+        y_pred, t, s = (ca.MX.sym(name, d) for name in ("y_pred", "t", "s"))
+        p = ca.MX.sym("p", len(self.p))
+        kernel = self._kernel_fn
+        n = self.n_eq
+        slot = {i: j for j, i in enumerate(self.free_idx)}
+        z = y_pred
+        steps = []
+        out = None
+        for _ in range(iterations):
+            pf = ca.vertcat(*[z[n_u + slot[i]] if i in slot else p[i] for i in range(len(self.p))])
+            out = ca.densify(kernel(z[:n_u], pf))
+            G = out[:n]
+            J = ca.reshape(out[n: n + n * d], n, d)
+            A = ca.vertcat(J, (t / s).T)
+            r = ca.vertcat(G, ca.dot(t, (z - y_pred) / s))
+            dz = -ca.solve(A, r, "lapacklu")
+            z = z + dz
+            steps.append(ca.mmax(ca.fabs(dz / s)))
+        return ca.Function("corrector", [y_pred, t, s, p], [ca.densify(ca.vertcat(z, *steps, out))])
+
+    def evaluate(self, y: np.ndarray):
+        """``(G, G_y, M, M_y, X)`` at ``y`` for the active monitors (one CasADi call);
+        ``X`` holds the problem's extra outputs (segment error estimates and watch values,
+        see :meth:`Problem.errors` and :meth:`Problem.watch_minima`)."""
+        self.evaluations += 1
+        return self._split(self._kernel(y[: self.n_u], self.params(y)))

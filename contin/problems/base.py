@@ -72,6 +72,30 @@ def observables_function(model: HybridModel, mode: str) -> ca.Function:
 CHUNK = 64
 
 
+class _Batched:
+    """Zero-copy evaluation of a mapped point-data function: inputs one point per row,
+    outputs dense numpy matrices with the points along columns."""
+
+    def __init__(self, fn: ca.Function) -> None:
+        ins = [ca.MX.sym(f"i{k}", fn.sparsity_in(k)) for k in range(fn.n_in())]
+        outs = [ca.densify(o) for o in fn(*ins)]
+        dense = ca.Function("dense_" + fn.name(), ins, outs)
+        self._buf, self._eval = dense.buffer()
+        self._args = [np.zeros(dense.nnz_in(k)) for k in range(dense.n_in())]
+        self._shapes = [dense.size_out(k) for k in range(dense.n_out())]
+        self._res = [np.zeros(r * c) for r, c in self._shapes]
+        for k, a in enumerate(self._args):
+            self._buf.set_arg(k, memoryview(a))
+        for k, r in enumerate(self._res):
+            self._buf.set_res(k, memoryview(r))
+
+    def __call__(self, *rows: np.ndarray) -> list[np.ndarray]:
+        for a, x in zip(self._args, rows):
+            a[:] = np.ascontiguousarray(x, float).ravel()   # (points, n) row-major = (n, points) column-major
+        self._eval()
+        return [r.reshape(shape, order="F").copy() for r, shape in zip(self._res, self._shapes)]
+
+
 class Problem:
     """Base class: see the module docstring for the contract."""
 
@@ -282,7 +306,7 @@ class Problem:
         # serves every branch length, and memory stays bounded
         size = min(CHUNK, 1 << max(0, (n - 1).bit_length()))
         if size not in self._batched:
-            self._batched[size] = self._point_fn.map(size)
+            self._batched[size] = _Batched(self._point_fn.map(size))
         fn = self._batched[size]
         parts = []
         for a in range(0, n, size):
@@ -291,7 +315,7 @@ class Problem:
             if pad:                               # repeat the last point to fill the chunk
                 u = np.vstack([u, np.repeat(u[-1:], pad, 0)])
                 p = np.vstack([p, np.repeat(p[-1:], pad, 0)])
-            outs = [np.array(o) for o in fn(u.T, p.T)]
+            outs = fn(u, p)
             if pad:
                 outs = [o[:, : o.shape[1] // size * (size - pad)] for o in outs]
             parts.append(outs)
