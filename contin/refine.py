@@ -1,0 +1,181 @@
+"""Newton refinement of a located special point at new parameter values (warm starts).
+
+A special point that is the zero of a test function (the non-smooth fold: the cycle's
+tangential arrival) solves the *defining system* ``[F(u, p); M_k(u, p)] = 0``: the
+object's residual plus the pinned monitor, with the located parameter free -- as many
+equations as unknowns ``(u, p_located)``.  From the point located at nearby parameter
+values, Newton's method on this square system converges in two or three iterations
+(about 0.3 ms for the drill-string cycle) instead of a new branch from scratch (a
+``locate``, several milliseconds).
+
+The square system is a :class:`contin.system.System` with two free parameters --
+``[held, located]`` -- and the held one fixed by the bordering equation
+``p_held = value`` (exactly :func:`contin.pseudo_arclength.solve_at`), so the engine's
+kernel, Jacobians and Newton solver are reused unchanged.
+
+A refined point is accepted only if it is an actual point of the object: Newton must
+converge, the other terminal monitors (the remaining transversality conditions, the
+segment durations, the integration's resolution) must be positive, the parameters
+admissible and the located value inside the bounds.  Otherwise :class:`Locator` falls
+back to a full ``locate``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from . import continuation
+from . import pseudo_arclength as pal
+from .errors import ConvergenceError, NoSolution, ParameterError
+from .model import CycleObject, HybridModel
+from .options import ContinuationOptions
+from .system import System
+
+
+def locate(model: HybridModel, param: str, label: str | None = None, obj: str | None = None,
+           bounds=None, options: ContinuationOptions | None = None):
+    """The engine's ``locate`` (cold): the first special point ``label`` from the base value."""
+    fn = getattr(continuation, "locate", None)
+    if fn is not None:
+        return fn(model, param, label=label, obj=obj, bounds=bounds, options=options)
+    return continuation.locate_fold(model, param, bounds=bounds, obj=obj, label=label or "fold",
+                                    options=options)
+
+
+def default_object(model: HybridModel) -> str:
+    cycles = [n for n, d in model.objects.items() if isinstance(d, CycleObject)]
+    if not cycles:
+        raise ParameterError(f"model {model.name} declares no cycle object")
+    return cycles[0]
+
+
+class Refiner:
+    """Newton's method on the defining system of the special point whose test function
+    is ``monitor`` (a name of ``problem.monitors``), with ``param`` free."""
+
+    def __init__(self, model: HybridModel, obj: str, monitor: str, param: str,
+                 options: ContinuationOptions | None = None, integration=None) -> None:
+        self.model = model
+        self.param = param
+        self.options = options or ContinuationOptions()
+        self.problem = continuation.problem(model, obj, integration)
+        names = [mon.name for mon in self.problem.monitors]
+        if monitor not in names:
+            raise ParameterError(f"{monitor!r} is not a test function of {obj}; known: {', '.join(names)}")
+        self.monitor = monitor
+        self.held = next(n for n in model.parameters if n != param)
+        self.system = System(self.problem, model.values, [self.held, param],
+                             pinned=[names.index(monitor)])
+        self.terminal = [k for k, mon in enumerate(self.system.monitors) if mon.terminal]
+
+    def refine(self, values: Mapping[str, float], u: np.ndarray, value: float,
+               bounds: tuple[float, float] | None = None) -> tuple[np.ndarray, float, int]:
+        """``(u, located value, Newton iterations)`` at ``values`` (all parameters; the
+        located one is the start value ``value``), from the unknowns ``u``.
+
+        Raises ConvergenceError (Newton failed) or NoSolution (the point is virtual,
+        inadmissible or outside ``bounds``)."""
+        s = self.system
+        s.p = self.model.pvec(values)
+        k = s.n_u
+        y0 = np.concatenate([np.asarray(u, float), [s.p[s.free_idx[0]], float(value)]])
+        held = y0[k]
+
+        def border(z, M, Mj):
+            g = np.zeros(z.size)
+            g[k] = 1.0
+            return z[k] - held, g
+
+        opts = self.options
+        z, it, _, M = pal.newton(s, y0, border, opts.locate_tol, 2 * opts.max_newton)
+        v = float(z[-1])
+        bad = [s.monitors[j].message for j in self.terminal if not M[j] > 0]
+        if bad:
+            raise NoSolution(f"refined point is virtual ({bad[0]})")
+        if bounds is not None and not bounds[0] <= v <= bounds[1]:
+            raise NoSolution(f"refined {self.param}={v:.10g} outside [{bounds[0]:g}, {bounds[1]:g}]")
+        self.model.validate(dict(values, **{self.param: v}))
+        return z[:k].copy(), v, it
+
+
+@dataclasses.dataclass
+class _Known:
+    p: np.ndarray          # all parameter values
+    u: np.ndarray
+    value: float
+    monitor: str
+
+
+class Locator:
+    """Special points of ``obj`` in ``param`` at many parameter sets, each warm-started
+    from the nearest one already found (see the module docstring)."""
+
+    def __init__(self, model: HybridModel, param: str, obj: str | None = None,
+                 label: str | None = None, bounds: Sequence[float] | None = None,
+                 options: ContinuationOptions | None = None) -> None:
+        model.index(param)
+        self.model = model
+        self.param = param
+        self.obj = obj or default_object(model)
+        self.label = label
+        self.bounds = None if bounds is None else (float(bounds[0]), float(bounds[1]))
+        self.options = options
+        self.scale = np.array([max(1.0, abs(v)) for v in model.values.values()])
+        self._refiners: dict[str, Refiner] = {}
+        self._memory: Sequence[_Known] | None = None
+        self._n = 0
+        self._P = np.empty((0, len(self.scale)))
+        self.problem = continuation.problem(model, self.obj)
+
+    def refiner(self, monitor: str) -> Refiner:
+        if monitor not in self._refiners:
+            self._refiners[monitor] = Refiner(self.model, self.obj, monitor, self.param, self.options)
+        return self._refiners[monitor]
+
+    def nearest(self, p: np.ndarray, memory: Sequence[_Known]) -> _Known | None:
+        """The entry of ``memory`` nearest to ``p`` (distance relative to the base values)."""
+        if not memory:
+            return None
+        n = len(memory)
+        if self._memory is not memory or self._n > n:       # another chunk's memory
+            self._memory, self._n = memory, 0
+            self._P = np.empty((max(64, n), p.size))
+        if n > len(self._P):                                # grow (append-only list)
+            self._P = np.vstack([self._P, np.empty((len(self._P) + n, p.size))])
+        for i in range(self._n, n):
+            self._P[i] = memory[i].p / self.scale
+        self._n = n
+        d = np.sum((self._P[:n] - p / self.scale) ** 2, axis=1)
+        return memory[int(np.argmin(d))]
+
+    def cold(self, values: Mapping[str, float]):
+        base = {k: v for k, v in values.items() if k != self.param}
+        return locate(self.model.with_values(**base), self.param, label=self.label, obj=self.obj,
+                      bounds=self.bounds, options=self.options)
+
+    def solve(self, values: Mapping[str, float], memory: list | None = None) -> dict:
+        """The point at ``values`` (overrides of the base values) as a result dict."""
+        full = self.model.validate(values)
+        p = self.model.pvec(full)
+        near = self.nearest(p, memory or [])
+        found = None
+        if near is not None:
+            start = dict(full, **{self.param: near.value})
+            try:
+                u, v, it = self.refiner(near.monitor).refine(start, near.u, near.value, self.bounds)
+                found = (u, v, it, near.monitor, "newton")
+            except (ConvergenceError, NoSolution, ParameterError):
+                found = None
+        if found is None:
+            sp = self.cold(full)
+            found = (np.asarray(sp.u, float), float(sp.value), -1, sp.monitor, "locate")
+        u, v, it, monitor, method = found
+        if memory is not None:
+            memory.append(_Known(p, u, v, monitor))
+        out = {self.param: v}
+        out.update(self.problem.scalars(u))
+        out.update({"method": method, "iterations": int(it), "monitor": monitor})
+        return out
