@@ -102,11 +102,20 @@ class Refiner:
 
 
 @dataclasses.dataclass
-class _Known:
-    p: np.ndarray          # all parameter values
+class Found:
+    """A special point found by :class:`Locator`: ``point`` is a ``SpecialPoint`` (the
+    located one, or a copy of its neighbour's with the refined values)."""
+
+    p: np.ndarray          # all parameter values (model order)
     u: np.ndarray
     value: float
-    monitor: str
+    method: str            # "newton" (warm start) or "locate"
+    iterations: int        # Newton iterations (-1: a full locate)
+    point: object
+
+    @property
+    def monitor(self) -> str:
+        return self.point.monitor
 
 
 class Locator:
@@ -125,7 +134,7 @@ class Locator:
         self.options = options
         self.scale = np.array([max(1.0, abs(v)) for v in model.values.values()])
         self._refiners: dict[str, Refiner] = {}
-        self._memory: Sequence[_Known] | None = None
+        self._memory: Sequence[Found] | None = None
         self._n = 0
         self._P = np.empty((0, len(self.scale)))
         self.problem = continuation.problem(model, self.obj)
@@ -135,7 +144,7 @@ class Locator:
             self._refiners[monitor] = Refiner(self.model, self.obj, monitor, self.param, self.options)
         return self._refiners[monitor]
 
-    def nearest(self, p: np.ndarray, memory: Sequence[_Known]) -> _Known | None:
+    def nearest(self, p: np.ndarray, memory: Sequence[Found]) -> Found | None:
         """The entry of ``memory`` nearest to ``p`` (distance relative to the base values)."""
         if not memory:
             return None
@@ -156,8 +165,9 @@ class Locator:
         return locate(self.model.with_values(**base), self.param, label=self.label, obj=self.obj,
                       bounds=self.bounds, options=self.options)
 
-    def solve(self, values: Mapping[str, float], memory: list | None = None) -> dict:
-        """The point at ``values`` (overrides of the base values) as a result dict."""
+    def find(self, values: Mapping[str, float], memory: list | None = None) -> Found:
+        """The point at ``values`` (overrides of the base values), warm-started from the
+        nearest entry of ``memory`` (a list of :class:`Found`, appended to)."""
         full = self.model.validate(values)
         p = self.model.pvec(full)
         near = self.nearest(p, memory or [])
@@ -166,16 +176,26 @@ class Locator:
             start = dict(full, **{self.param: near.value})
             try:
                 u, v, it = self.refiner(near.monitor).refine(start, near.u, near.value, self.bounds)
-                found = (u, v, it, near.monitor, "newton")
             except (ConvergenceError, NoSolution, ParameterError):
-                found = None
+                pass
+            else:
+                # the neighbour's observable extrema do not hold here: only what u says
+                summary = self.problem.scalars(u)
+                point = dataclasses.replace(near.point, parameters=dict(full, **{self.param: v}),
+                                            u=u, summary=summary)
+                found = Found(p, u, v, "newton", it, point)
         if found is None:
             sp = self.cold(full)
-            found = (np.asarray(sp.u, float), float(sp.value), -1, sp.monitor, "locate")
-        u, v, it, monitor, method = found
+            found = Found(p, np.asarray(sp.u, float), float(sp.value), "locate", -1, sp)
         if memory is not None:
-            memory.append(_Known(p, u, v, monitor))
-        out = {self.param: v}
-        out.update(self.problem.scalars(u))
-        out.update({"method": method, "iterations": int(it), "monitor": monitor})
+            memory.append(found)
+        return found
+
+    def solve(self, values: Mapping[str, float], memory: list | None = None) -> dict:
+        """:meth:`find` as a result dict: the located value, the point's segment times
+        and period, how it was found."""
+        f = self.find(values, memory)
+        out = {self.param: f.value}
+        out.update(self.problem.scalars(f.u))
+        out.update({"method": f.method, "iterations": int(f.iterations), "monitor": f.monitor})
         return out

@@ -44,8 +44,8 @@ import json
 import math
 import multiprocessing
 import os
+import re
 import sys
-import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -53,6 +53,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .branch import atomic_write
 from .errors import FileFormatError, OptionError
 
 __all__ = ["ModelSpec", "Job", "FunctionJob", "FoldJob", "Failure", "SweepResult", "run",
@@ -281,17 +282,21 @@ class SweepResult:
         if not self.failures:
             return head
         groups: dict[tuple[str, str], list[Failure]] = {}
-        for f in self.failures:
-            groups.setdefault((f.error, _first_line(f.message)), []).append(f)
+        for f in self.failures:       # the same error with other numbers is the same reason
+            groups.setdefault((f.error, _NUMBER.sub("#", _first_line(f.message))), []).append(f)
         lines = [head]
-        for (err, msg), fs in sorted(groups.items(), key=lambda kv: -len(kv[1])):
-            lines.append(f"  {len(fs)} x {err}: {msg} (first: task {fs[0].index}, {_short(fs[0].task)})")
+        for (err, _), fs in sorted(groups.items(), key=lambda kv: (-len(kv[1]), kv[0])):
+            lines.append(f"  {len(fs)} x {err}: {_first_line(fs[0].message)} (first: task "
+                         f"{fs[0].index}, {_short(fs[0].task)})")
         return "\n".join(lines)
 
     def to_json(self) -> dict:
         return {"n_tasks": len(self.tasks), "n_failed": self.n_failed, "chunks": len(self.chunks),
                 "computed": self.computed, "reused": self.reused, "elapsed": self.elapsed,
                 "failures": [dataclasses.asdict(f) for f in self.failures]}
+
+
+_NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?")
 
 
 def _first_line(text: str, width: int = 160) -> str:
@@ -386,17 +391,10 @@ class _Progress:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+        atomic_write(path, text)
+    except OSError as e:
+        raise FileFormatError(f"cannot write {path}: {e.strerror or e}") from None
 
 
 def chunk_path(out: Path, k: int) -> Path:
