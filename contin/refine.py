@@ -22,7 +22,6 @@ back to a full ``locate``.
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Mapping, Sequence
 
 import numpy as np

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import continuation
 from .errors import ModelError, OptionError, ParameterError
-from .sweep import FoldJob, Job, ModelSpec, SweepResult, run
+from .sweep import FoldJob, Job, ModelSpec, SweepResult, atomic_save, run
 
 __all__ = ["FoldCurveJob", "fold_surface", "FoldSurface", "plot_fold_surface", "sample",
            "parse_distribution", "uncertainty", "Uncertainty", "plot_uncertainty", "BasinJob",
@@ -126,21 +126,7 @@ def fold_surface(spec: ModelSpec, param: str, curve_param: str, curve_bounds: tu
 
 
 def _save(fig, path) -> str:
-    """Save a matplotlib figure atomically (temporary file in the same folder, rename)."""
-    import os
-    import tempfile
-    from pathlib import Path
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent or ".")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=130, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return str(path)
+    return atomic_save(path, lambda tmp: fig.savefig(tmp, dpi=130, bbox_inches="tight"))
 
 
 def _figure(*size):

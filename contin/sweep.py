@@ -45,9 +45,9 @@ import math
 import multiprocessing
 import os
 import re
+import tempfile
 import sys
 import time
-import traceback
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -395,6 +395,31 @@ def _atomic_write(path: Path, text: str) -> None:
         atomic_write(path, text)
     except OSError as e:
         raise FileFormatError(f"cannot write {path}: {e.strerror or e}") from None
+
+
+def atomic_save(path, save: Callable[[str], None]) -> str:
+    """Write a file through ``save(temporary_path)`` (same folder, same suffix) and a rename:
+    ``path`` is the complete new file or untouched (figures, ``.npz`` files)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        save(tmp)
+        os.replace(tmp, path)
+    except OSError as e:
+        _unlink(tmp)
+        raise FileFormatError(f"cannot write {path}: {e.strerror or e}") from None
+    except BaseException:
+        _unlink(tmp)
+        raise
+    return str(path)
+
+
+def _unlink(path: str) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
 
 
 def chunk_path(out: Path, k: int) -> Path:
