@@ -185,6 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("models", help="list the models")
     p.set_defaults(func=cmd_models)
+    from . import cli_sweep             # contin sweep, contin basins
+    cli_sweep.register(sub)
     return parser
 
 
