@@ -419,8 +419,8 @@ def basin_map(spec: ModelSpec, x: tuple, y: tuple, attractors: Sequence[Mapping[
               otherwise: str | None = None, state: Mapping[str, float] | None = None,
               rows_per_task: int | None = None, **sweep_kw) -> BasinSweep:
     """Basins of attraction on an ``nx x ny`` grid (cell centres of ``x = (state, low,
-    high)`` and ``y``), one block of rows per task (default: about 20 000 states per
-    block).  Attractors as in :func:`_attractors`.  Labels are those of a single
+    high)`` and ``y``), one block of rows per task (default: at most 20 000 states per
+    block, and at least 8 blocks where the grid has 8 rows).  Attractors as in :func:`_attractors`.  Labels are those of a single
     :func:`contin.basins.basins` call on the whole grid (every state is simulated
     independently)."""
     nx, ny = (resolution, resolution) if isinstance(resolution, (int, np.integer)) else resolution
@@ -430,7 +430,8 @@ def basin_map(spec: ModelSpec, x: tuple, y: tuple, attractors: Sequence[Mapping[
     for ax in (x, y):
         if len(ax) != 3 or not float(ax[1]) < float(ax[2]):
             raise OptionError(f"basins: an axis is (state, low, high) with low < high, got {ax!r}")
-    rows = rows_per_task or max(1, min(ny, 20000 // nx))
+    # blocks of at most 20 000 states, at least 8 blocks where the grid allows (load balance)
+    rows = rows_per_task or max(1, min(20000 // nx, math.ceil(ny / 8)))
     if isinstance(rows, bool) or int(rows) != rows or rows < 1:
         raise OptionError(f"basins: rows_per_task must be a positive integer, got {rows_per_task!r}")
     rows = int(rows)
