@@ -455,6 +455,14 @@ def _prepare_out(out, manifest: dict, resume: bool) -> Path:
     return out
 
 
+def _previous_chunk_size(out: Path) -> int | None:
+    try:
+        size = json.loads((out / "sweep.json").read_text()).get("chunk_size")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return size if isinstance(size, int) and size >= 1 else None
+
+
 def _read_chunk(path: Path, sweep_id: str, k: int, indices: list[int]):
     """The decoded chunk file, or None when it is missing or not this sweep's chunk k."""
     try:
@@ -486,7 +494,8 @@ def run(job: Job | Callable, tasks: Iterable[Any], *, executor=DEFAULT, workers:
         chunk after the other; any executor (a ``ProcessPoolExecutor``, dask's
         ``Client.get_executor()``) is used as given and left open.
     chunk_size : int, optional
-        Tasks per chunk (default :func:`default_chunk_size`).  Warm starts act within a
+        Tasks per chunk (default :func:`default_chunk_size`; on resume, that of the run
+        resumed).  Warm starts act within a
         chunk: larger chunks are faster per task, smaller ones balance the load.
     out : path, optional
         Folder for the chunk files (written as chunks finish).
@@ -517,6 +526,8 @@ def run(job: Job | Callable, tasks: Iterable[Any], *, executor=DEFAULT, workers:
         raise OptionError(f"sweep: executor must be a concurrent.futures.Executor, DEFAULT or None, "
                           f"got {type(executor).__name__}")
     nw = 1 if executor is None else _workers_of(executor)
+    if chunk_size is None and resume and out is not None:
+        chunk_size = _previous_chunk_size(Path(out))     # resume with any number of workers
     if chunk_size is None:
         chunk_size = default_chunk_size(n, nw)
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or chunk_size < 1:

@@ -144,6 +144,8 @@ def test_killed_sweep_resumes_to_the_same_result(tmp_path):
     resumed = sweep.run(job, tasks, executor=None, chunk_size=2, out=out, resume=True)
     assert resumed.reused == len(before) and resumed.computed == 6 - len(before)
     assert {p.name: p.read_bytes() for p in out.glob("chunk-*.json") if p.name in before} == before
+    again = sweep.run(job, tasks, executor=None, out=out, resume=True)   # chunk size of the run
+    assert again.reused == 6 and again.computed == 0 and again.results == resumed.results
     whole = sweep.run(job, tasks, executor=None, chunk_size=2, out=tmp_path / "whole")
     assert resumed.results == whole.results and resumed.failures == whole.failures
     assert [f.index for f in resumed.failures] == [11]
