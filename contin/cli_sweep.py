@@ -40,17 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli import _number
 from .errors import FileFormatError, OptionError
 from .sweep import atomic_save
 
 __all__ = ["register", "run"]
-
-
-def _number(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
 def _common(p: argparse.ArgumentParser) -> None:

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import dataclasses
+import functools
 import hashlib
 import importlib
 import json
@@ -46,13 +47,13 @@ import multiprocessing
 import os
 import re
 import tempfile
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .basins import _Progress as _Bar
 from .branch import atomic_write
 from .errors import FileFormatError, OptionError
 
@@ -360,34 +361,19 @@ def local_pool(workers: int | None = None) -> cf.ProcessPoolExecutor:
     return cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
 
 
-class _Progress:
-    """A bar on stderr when it is a terminal (``progress=None``), forced on (True), off
-    (False), or a callable ``progress(done, total)``."""
+class _Progress(_Bar):
+    """The bar of :mod:`contin.basins` on stderr when it is a terminal (``progress=None``),
+    forced on (True), off (False); or a callable ``progress(done, total)``."""
 
     def __init__(self, progress, total: int, label: str) -> None:
-        self.cb = progress if callable(progress) else None
-        self.bar = progress is True or (progress is None and sys.stderr.isatty())
-        self.total, self.label = total, label
-        self.t0 = time.perf_counter()
-        self.last = 0.0
+        super().__init__(progress, label)
+        self.total = total
 
     def __call__(self, done: int, final: bool = False) -> None:
         if self.cb is not None:
             self.cb(done, self.total)
-            return
-        if not self.bar:
-            return
-        now = time.perf_counter()
-        if not final and now - self.last < 0.1:
-            return
-        self.last = now
-        frac = done / self.total if self.total else 1.0
-        k = int(round(30 * frac))
-        sys.stderr.write(f"\r{self.label} [{'#' * k}{' ' * (30 - k)}] {done}/{self.total} "
-                         f"{now - self.t0:6.1f} s")
-        if final:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        else:
+            super().__call__(done / self.total if self.total else 1.0, done=final)
 
 
 def _atomic_write(path: Path, text: str) -> None:
@@ -591,34 +577,26 @@ def run(job: Job | Callable, tasks: Iterable[Any], *, executor=DEFAULT, workers:
         idx = order[a:b]
         return job, sweep_id, k, idx, [tasks[i] for i in idx]
 
+    futures: dict = {}
     try:
-        if executor is None:
-            for k in todo:
-                try:
-                    text = run_chunk(*args(k))
-                except KeyboardInterrupt:
-                    raise
-                except Exception as e:
-                    lost(k, e)
-                    continue
-                finish(k, text)
-        else:
-            futures = {executor.submit(run_chunk, *args(k)): k for k in todo}
+        if executor is None:        # one chunk after the other, here
+            outcomes = ((k, functools.partial(run_chunk, *args(k))) for k in todo)
+        else:                       # all submitted, taken in completion order
+            futures.update((executor.submit(run_chunk, *args(k)), k) for k in todo)
+            outcomes = ((futures[f], f.result) for f in cf.as_completed(futures))
+        for k, get in outcomes:
             try:
-                for fut in cf.as_completed(futures):
-                    k = futures[fut]
-                    try:
-                        text = fut.result()
-                    except KeyboardInterrupt:
-                        raise
-                    except Exception as e:
-                        lost(k, e)
-                        continue
-                    finish(k, text)
-            except BaseException:
-                for fut in futures:
-                    fut.cancel()
+                text = get()
+            except KeyboardInterrupt:
                 raise
+            except Exception as e:
+                lost(k, e)
+                continue
+            finish(k, text)
+    except BaseException:
+        for fut in futures:
+            fut.cancel()
+        raise
     finally:
         if own and executor is not None:
             executor.shutdown(wait=True, cancel_futures=True)
