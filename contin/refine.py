@@ -178,17 +178,28 @@ class Locator:
             except (ConvergenceError, NoSolution, ParameterError):
                 pass
             else:
-                # the neighbour's observable extrema do not hold here: only what u says
-                summary = self.problem.scalars(u)
-                point = dataclasses.replace(near.point, parameters=dict(full, **{self.param: v}),
-                                            u=u, summary=summary)
-                found = Found(p, u, v, "newton", it, point)
+                found = Found(p, u, v, "newton", it, self._moved(near.point, full, u, v))
         if found is None:
             sp = self.cold(full)
             found = Found(p, np.asarray(sp.u, float), float(sp.value), "locate", -1, sp)
         if memory is not None:
             memory.append(found)
         return found
+
+    def _moved(self, point, values: Mapping[str, float], u: np.ndarray, v: float):
+        """A copy of the special point ``point`` at ``values`` with the refined ``u`` and
+        located value ``v``; of its summaries only those read off ``u`` (segment times,
+        period) are kept (the neighbour's observable extrema do not hold here)."""
+        scalars = self.problem.scalars(u)
+        fields = {f.name for f in dataclasses.fields(point)}
+        change = {"parameters": dict(values, **{self.param: v}), "u": u}
+        if "summary" in fields:
+            change["summary"] = scalars
+        if "segment_times" in fields:
+            change["segment_times"] = {k[5:]: x for k, x in scalars.items() if k.startswith("time:")}
+        if "period" in fields and "period" in scalars:
+            change["period"] = scalars["period"]
+        return dataclasses.replace(point, **change)
 
     def solve(self, values: Mapping[str, float], memory: list | None = None) -> dict:
         """:meth:`find` as a result dict: the located value, the point's segment times

@@ -7,7 +7,6 @@ map (every state is simulated independently, so the blocks must agree exactly).
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
 import multiprocessing
 import os
 import signal
@@ -257,3 +256,21 @@ def test_cli_sweep_and_basins(tmp_path, capsys):
     assert code == 0, capsys.readouterr().err
     with np.load(tmp_path / "b" / "basins.npz") as z:
         assert z["labels"].shape == (10, 12) and list(z["names"]) == ["stick-slip", "fixed-point"]
+
+
+def test_a_warm_start_that_fails_falls_back_to_a_full_locate():
+    """A neighbour whose unknowns are garbage (Newton fails or lands on a virtual orbit):
+    the task is located from scratch, with the closed-form answer."""
+    from contin import refine
+    m = SPEC.build()
+    loc = refine.Locator(m, "Omega2")
+    good = loc.find({"c1": 42.0})
+    bad = refine.Found(good.p, np.full_like(good.u, 50.0), 40.0, "locate", -1, good.point)
+    again = loc.find({"c1": 43.0}, [bad])
+    assert again.method == "locate"
+    assert abs(again.value - closed_form_fold({"c1": 43.0})) < 1e-9
+    warm = loc.find({"c1": 43.0}, [good])
+    assert warm.method == "newton" and abs(warm.value - again.value) < 1e-11
+    assert warm.point.parameters["c1"] == 43.0 and warm.point.parameters["Omega2"] == warm.value
+    with pytest.raises(Exception, match="virtual|convergence|singular|non-finite"):
+        loc.refiner(good.monitor).refine(dict(m.values, c1=43.0), bad.u, bad.value)
