@@ -53,6 +53,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from . import __version__
 from .basins import _Progress as _Bar
 from .branch import atomic_write
 from .errors import FileFormatError, OptionError
@@ -432,7 +433,8 @@ def _prepare_out(out, manifest: dict, resume: bool) -> Path:
             raise OptionError(f"{out} already holds a sweep: resume it (resume=True, --resume) "
                               f"or choose another folder")
         if old.get("id") != manifest["id"]:
-            diff = [k for k in ("job", "n_tasks", "chunk_size", "tasks") if old.get(k) != manifest.get(k)]
+            diff = [k for k in ("job", "n_tasks", "chunk_size", "tasks", "contin")
+                    if old.get(k) != manifest.get(k)]
             raise OptionError(f"{out} holds a different sweep (its {', '.join(diff) or 'identity'} "
                               f"differ): resume needs the same job, tasks and chunk size")
     elif any(out.glob("chunk-*.json")):
@@ -526,10 +528,11 @@ def run(job: Job | Callable, tasks: Iterable[Any], *, executor=DEFAULT, workers:
     chunks = [(a, min(a + chunk_size, n)) for a in range(0, n, chunk_size)]
     identity = job.identity()
     tasks_hash = hashlib.sha256("\n".join(encoded).encode()).hexdigest()[:20]
+    # contin's version is part of the identity: chunks of another engine are not mixed in
     sweep_id = _digest({"job": identity, "tasks": tasks_hash, "chunk_size": chunk_size,
-                        "order": order})
+                        "order": order, "contin": __version__})
     manifest = {"format": FORMAT, "id": sweep_id, "job": identity, "n_tasks": n,
-                "chunk_size": chunk_size, "tasks": tasks_hash}
+                "chunk_size": chunk_size, "tasks": tasks_hash, "contin": __version__}
     outdir = _prepare_out(out, manifest, resume) if out is not None else None
     found: dict[int, dict] = {}
     if outdir is not None and resume:
