@@ -53,7 +53,12 @@ def default_object(model: HybridModel) -> str:
 
 class Refiner:
     """Newton's method on the defining system of the special point whose test function
-    is ``monitor`` (a name of ``problem.monitors``), with ``param`` free."""
+    is ``monitor`` (a name of ``problem.monitors``), with ``param`` free.
+
+    The integration follows the engine's rule: where a segment's error estimate at the
+    refined point exceeds the tolerance, the problem is rebuilt with the plan
+    :func:`contin.continuation.planned` gives and Newton's method runs again from there;
+    the finer plan is kept for the next points (neighbours need about the same)."""
 
     def __init__(self, model: HybridModel, obj: str, monitor: str, param: str,
                  options: ContinuationOptions | None = None, integration=None) -> None:
@@ -65,39 +70,62 @@ class Refiner:
         if monitor not in names:
             raise ParameterError(f"{monitor!r} is not a test function of {obj}; known: {', '.join(names)}")
         self.monitor = monitor
+        self.pinned = names.index(monitor)
         self.held = next(n for n in model.parameters if n != param)
-        self.system = System(self.problem, model.values, [self.held, param],
-                             pinned=[names.index(monitor)])
-        self.terminal = [k for k, mon in enumerate(self.system.monitors) if mon.terminal]
+        self._systems: dict[int, System] = {}
+
+    def system(self, prob) -> System:
+        """The square system of ``prob`` (one per integration plan, built once)."""
+        key = id(prob)
+        if key not in self._systems:
+            self._systems[key] = System(prob, self.model.values, [self.held, self.param],
+                                        pinned=[self.pinned])
+        return self._systems[key]
 
     def refine(self, values: Mapping[str, float], u: np.ndarray, value: float,
                bounds: tuple[float, float] | None = None) -> tuple[np.ndarray, float, int]:
         """``(u, located value, Newton iterations)`` at ``values`` (all parameters; the
         located one is the start value ``value``), from the unknowns ``u``.
 
-        Raises ConvergenceError (Newton failed) or NoSolution (the point is virtual,
-        inadmissible or outside ``bounds``)."""
-        s = self.system
-        s.p = self.model.pvec(values)
-        k = s.n_u
-        y0 = np.concatenate([np.asarray(u, float), [s.p[s.free_idx[0]], float(value)]])
-        held = y0[k]
-
-        def border(z, M, Mj):
-            g = np.zeros(z.size)
-            g[k] = 1.0
-            return z[k] - held, g
-
+        Raises ConvergenceError (Newton failed) or NoSolution (the point is virtual --
+        a terminal monitor not positive or a watched surface or condition crossed inside
+        a segment --, the integration cannot meet its tolerance, the parameters are not
+        admissible, or the value is outside ``bounds``)."""
         opts = self.options
-        z, it, _, M = pal.newton(s, y0, border, opts.locate_tol, 2 * opts.max_newton)
-        v = float(z[-1])
-        bad = [s.monitors[j].message for j in self.terminal if not M[j] > 0]
-        if bad:
-            raise NoSolution(f"refined point is virtual ({bad[0]})")
+        its = 0
+        y = np.asarray(u, float)
+        v = float(value)
+        for _ in range(continuation.REFINEMENTS + 1):
+            s = self.system(self.problem)
+            s.p = self.model.pvec(values)
+            k = s.n_u
+            y0 = np.concatenate([y, [s.p[s.free_idx[0]], v]])
+            held = y0[k]
+
+            def border(z, M, Mj, k=k, held=held):
+                g = np.zeros(z.size)
+                g[k] = 1.0
+                return z[k] - held, g
+
+            z, it, _, M, X = pal.newton(s, y0, border, opts.locate_tol, 2 * opts.max_newton)
+            its += it
+            y, v = z[:k].copy(), float(z[-1])
+            finer = continuation.planned(s.problem, y, s.params(z), X)
+            if finer is None:
+                break
+            self.problem = finer
+        else:
+            raise NoSolution("the integration does not meet its tolerance at the refined point")
+        for mon, m in zip(s.monitors, M):
+            if mon.terminal and not m > 0:
+                raise NoSolution(f"refined point is virtual ({mon.message})")
+        for w, m in zip(s.problem.watches, pal.watch_values(s, X)):
+            if not m > 0:
+                raise NoSolution(f"refined point is virtual ({w.message})")
         if bounds is not None and not bounds[0] <= v <= bounds[1]:
             raise NoSolution(f"refined {self.param}={v:.10g} outside [{bounds[0]:g}, {bounds[1]:g}]")
         self.model.validate(dict(values, **{self.param: v}))
-        return z[:k].copy(), v, it
+        return y, v, its
 
 
 @dataclasses.dataclass
@@ -166,7 +194,15 @@ class Locator:
 
     def find(self, values: Mapping[str, float], memory: list | None = None) -> Found:
         """The point at ``values`` (overrides of the base values), warm-started from the
-        nearest entry of ``memory`` (a list of :class:`Found`, appended to)."""
+        nearest entry of ``memory`` (a list of :class:`Found`, appended to).
+
+        Holds the engine's lock (``continuation._LOCK``: compiled functions evaluate into
+        shared buffers), so threads of one process (dask workers with several threads)
+        take turns."""
+        with continuation._LOCK:
+            return self._find(values, memory)
+
+    def _find(self, values: Mapping[str, float], memory: list | None) -> Found:
         full = self.model.validate(values)
         p = self.model.pvec(full)
         near = self.nearest(p, memory or [])
