@@ -8,15 +8,22 @@ values, Newton's method on this square system converges in two or three iteratio
 (about 0.3 ms for the drill-string cycle) instead of a new branch from scratch (a
 ``locate``, several milliseconds).
 
-The square system is a :class:`contin.system.System` with two free parameters --
+An orbit that touches a watched surface or condition *inside* a segment (e.g. the
+grazing of an impact oscillator's non-impacting orbit, monitor ``watch[segment:name]``)
+has the defining system ``[F; c(u, p, tau); dc/dt(u, p, tau)] = 0`` with the touching
+time ``tau`` one more unknown; it is refined by :func:`contin.pseudo_arclength.touch`
+from the neighbour's point and the interior minimum of the watch there.
+
+For a monitor's zero the square system is a :class:`contin.system.System` with two free parameters --
 ``[held, located]`` -- and the held one fixed by the bordering equation
 ``p_held = value`` (exactly :func:`contin.pseudo_arclength.solve_at`), so the engine's
 kernel, Jacobians and Newton solver are reused unchanged.
 
 A refined point is accepted only if it is an actual point of the object: Newton must
-converge, the other terminal monitors (the remaining transversality conditions, the
-segment durations, the integration's resolution) must be positive, the parameters
-admissible and the located value inside the bounds.  Otherwise :class:`Locator` falls
+converge, the integration must meet its tolerance (the problem is refined as the engine
+does), the other terminal monitors (the remaining transversality conditions, the segment
+durations) and the other watches must be positive, the parameters admissible and the
+located value inside the bounds.  Otherwise :class:`Locator` falls
 back to a full ``locate``.
 """
 from __future__ import annotations
@@ -53,7 +60,14 @@ def default_object(model: HybridModel) -> str:
 
 class Refiner:
     """Newton's method on the defining system of the special point whose test function
-    is ``monitor`` (a name of ``problem.monitors``), with ``param`` free.
+    is ``monitor``, with ``param`` free.
+
+    Two kinds of points: the zero of a monitor (a name of ``problem.monitors``, e.g. the
+    tangential arrival at a segment's end: the residual plus the pinned monitor, the
+    located parameter free, the other one held by a bordering equation), and an orbit
+    touching a watched surface or condition inside a segment (``"watch[segment:name]"``:
+    the residual plus the watch's value and rate at the touching time, the located
+    parameter and the touching time free, :func:`contin.pseudo_arclength.touch`).
 
     The integration follows the engine's rule: where a segment's error estimate at the
     refined point exceeds the tolerance, the problem is rebuilt with the plan
@@ -67,20 +81,49 @@ class Refiner:
         self.options = options or ContinuationOptions()
         self.problem = continuation.problem(model, obj, integration)
         names = [mon.name for mon in self.problem.monitors]
-        if monitor not in names:
-            raise ParameterError(f"{monitor!r} is not a test function of {obj}; known: {', '.join(names)}")
+        watches = [f"watch[{w.segment_label}:{w.name}]" for w in self.problem.watches]
+        if monitor in names:
+            self.pinned, self.watch = names.index(monitor), None
+            self.free = [next(n for n in model.parameters if n != param), param]
+        elif monitor in watches:
+            self.pinned, self.watch = None, watches.index(monitor)
+            self.free = [param]
+        else:
+            raise ParameterError(f"{monitor!r} is not a test function of {obj}; known: "
+                                 f"{', '.join(names + watches)}")
         self.monitor = monitor
-        self.pinned = names.index(monitor)
-        self.held = next(n for n in model.parameters if n != param)
         self._systems: dict[int, System] = {}
 
     def system(self, prob) -> System:
         """The square system of ``prob`` (one per integration plan, built once)."""
-        key = id(prob)
-        if key not in self._systems:
-            self._systems[key] = System(prob, self.model.values, [self.held, self.param],
-                                        pinned=[self.pinned])
-        return self._systems[key]
+        if id(prob) not in self._systems:
+            self._systems[id(prob)] = System(prob, self.model.values, self.free,
+                                             pinned=[] if self.pinned is None else [self.pinned])
+        return self._systems[id(prob)]
+
+    def _newton(self, s: System, y0: np.ndarray):
+        """``(z, iterations, M, X)``: the defining system solved from ``y0``."""
+        opts = self.options
+        k = s.n_u
+        if self.watch is None:
+            held = y0[k]
+
+            def border(z, M, Mj):
+                g = np.zeros(z.size)
+                g[k] = 1.0
+                return z[k] - held, g
+
+            z, it, _, M, X = pal.newton(s, y0, border, opts.locate_tol, 2 * opts.max_newton)
+            return z, it, M, X
+        prob = s.problem
+        tau0 = float(prob.watch_minima(s.evaluate(y0)[4])[1][self.watch])
+        if not np.isfinite(tau0):
+            raise ConvergenceError("no interior minimum of the watch to start from")
+        z, tau, it = pal.touch(s, self.watch, y0, tau0, opts.locate_tol, 2 * opts.max_newton)
+        if not 0 < tau < z[prob.segment_time_index[prob.watches[self.watch].segment]]:
+            raise NoSolution("touching located outside its segment")
+        _, _, M, _, X = s.evaluate(z)
+        return z, it, M, X
 
     def refine(self, values: Mapping[str, float], u: np.ndarray, value: float,
                bounds: tuple[float, float] | None = None) -> tuple[np.ndarray, float, int]:
@@ -88,28 +131,20 @@ class Refiner:
         located one is the start value ``value``), from the unknowns ``u``.
 
         Raises ConvergenceError (Newton failed) or NoSolution (the point is virtual --
-        a terminal monitor not positive or a watched surface or condition crossed inside
-        a segment --, the integration cannot meet its tolerance, the parameters are not
-        admissible, or the value is outside ``bounds``)."""
-        opts = self.options
+        a terminal monitor not positive or another watched surface or condition crossed
+        inside a segment --, the integration cannot meet its tolerance, the parameters are
+        not admissible, or the value is outside ``bounds``)."""
         its = 0
         y = np.asarray(u, float)
         v = float(value)
         for _ in range(continuation.REFINEMENTS + 1):
             s = self.system(self.problem)
             s.p = self.model.pvec(values)
-            k = s.n_u
-            y0 = np.concatenate([y, [s.p[s.free_idx[0]], v]])
-            held = y0[k]
-
-            def border(z, M, Mj, k=k, held=held):
-                g = np.zeros(z.size)
-                g[k] = 1.0
-                return z[k] - held, g
-
-            z, it, _, M, X = pal.newton(s, y0, border, opts.locate_tol, 2 * opts.max_newton)
+            y0 = s.pack(y)
+            y0[-1] = v
+            z, it, M, X = self._newton(s, y0)
             its += it
-            y, v = z[:k].copy(), float(z[-1])
+            y, v = z[: s.n_u].copy(), float(z[-1])
             finer = continuation.planned(s.problem, y, s.params(z), X)
             if finer is None:
                 break
@@ -119,8 +154,8 @@ class Refiner:
         for mon, m in zip(s.monitors, M):
             if mon.terminal and not m > 0:
                 raise NoSolution(f"refined point is virtual ({mon.message})")
-        for w, m in zip(s.problem.watches, pal.watch_values(s, X)):
-            if not m > 0:
+        for j, (w, m) in enumerate(zip(s.problem.watches, pal.watch_values(s, X))):
+            if j != self.watch and not m > 0:
                 raise NoSolution(f"refined point is virtual ({w.message})")
         if bounds is not None and not bounds[0] <= v <= bounds[1]:
             raise NoSolution(f"refined {self.param}={v:.10g} outside [{bounds[0]:g}, {bounds[1]:g}]")

@@ -22,3 +22,10 @@ class SlowFoldJob(FoldJob):
 
 def broken_factory(**kwargs):
     raise RuntimeError("this model cannot be built")
+
+
+def impact_oscillator(**values):
+    """The forced oscillator with a stop of tests/test_model_language.py (a second model:
+    its grazing is an orbit touching the impact surface inside a segment)."""
+    from test_model_language import oscillator
+    return oscillator(**values)

@@ -274,3 +274,19 @@ def test_a_warm_start_that_fails_falls_back_to_a_full_locate():
     assert warm.point.parameters["c1"] == 43.0 and warm.point.parameters["Omega2"] == warm.value
     with pytest.raises(Exception, match="virtual|convergence|singular|non-finite"):
         loc.refiner(good.monitor).refine(dict(m.values, c1=43.0), bad.u, bad.value)
+
+
+def test_grazing_of_another_model_is_warm_started_too():
+    """The impact oscillator's non-impacting orbit grazes the stop x1 = d inside its
+    segment where the steady amplitude A / sqrt((k - w^2)^2 + (c w)^2) reaches d:
+    A* = d sqrt((k - w^2)^2 + (c w)^2).  The touching point (with its time as unknown) is
+    refined by Newton's method from its neighbour as well."""
+    spec = sweep.ModelSpec("sweep_helpers:impact_oscillator", {})
+    tasks = [{"c": c, "w": w} for c in (0.1, 0.15, 0.2) for w in (0.7, 0.75, 0.8)]
+    res = sweep.run(sweep.FoldJob(spec, "A", obj="non-impacting"), tasks, executor=None,
+                    chunk_size=len(tasks))
+    assert res.n_failed == 0, res.summary()
+    assert [r["method"] for r in res.results].count("newton") == len(tasks) - 1
+    for t, r in zip(tasks, res.results):
+        assert r["monitor"] == "watch[free:impact]"
+        assert abs(r["A"] - 1.0 * np.hypot(1.0 - t["w"] ** 2, t["c"] * t["w"])) < 1e-9
