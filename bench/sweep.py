@@ -10,8 +10,13 @@ the closed form of :mod:`bench.closed_form`), in one run:
    Newton's method from a neighbour and the mean number of Newton iterations; the ratio to
    the baseline;
 3. throughput: folds per second on a (c1, k1) grid with 1 and 2 worker processes (a local
-   pool, started and warmed before the clock starts), and the speed-up;
-4. basins: initial states per second of a basin map (blocks of rows) on 1 and 2 workers.
+   pool, started and warmed before the clock starts; best of 3 runs), and the speed-up;
+4. basins: initial states per second of a basin map (blocks of rows) on 1 and 2 workers
+   (best of 2).
+
+Per-fold costs are cpu times of this process (steadier than wall time on a shared
+machine); throughputs are wall times (the load average is in the header: with other jobs
+on the cores the speed-up is not the machine's).
 
 Before the timed runs a child process fills the compiled-function cache
 (``CONTIN_COMPILE=sync``) unless ``CONTIN_COMPILE=off``; the header says which code ran.
@@ -117,21 +122,26 @@ def _pool(workers: int):
     return pool
 
 
-def throughput(tasks, workers: int) -> dict:
+def throughput(tasks, workers: int, repeat: int) -> dict:
+    """Best of ``repeat`` runs (the machine may be shared: the fastest is the least disturbed)."""
     from contin import sweep
     job = sweep.FoldJob(sweep.ModelSpec(FACTORY, KWARGS), "Omega2")
     pool = _pool(workers)
+    walls = []
     try:
-        t0 = time.perf_counter()
-        res = sweep.run(job, tasks, executor=pool, progress=False)
-        wall = time.perf_counter() - t0
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            res = sweep.run(job, tasks, executor=pool, progress=False)
+            walls.append(time.perf_counter() - t0)
     finally:
         pool.shutdown()
+    wall = min(walls)
     return {"workers": workers, "n": len(tasks), "chunks": len(res.chunks), "wall_s": wall,
-            "folds_per_s": len(tasks) / wall, "failed": res.n_failed}
+            "walls_s": walls, "folds_per_s": len(tasks) / wall, "failed": res.n_failed}
 
 
-def basin_rate(n: int, workers: int) -> dict:
+def basin_rate(n: int, workers: int, repeat: int) -> dict:
+    """Best of ``repeat`` runs."""
     from contin import studies, sweep
     spec = sweep.ModelSpec(FACTORY, KWARGS)
     att = [{"kind": "entered", "mode": "stick", "name": "stick-slip"},
@@ -141,14 +151,17 @@ def basin_rate(n: int, workers: int) -> dict:
     try:
         studies.basin_map(spec, ("phi", -2.0, 12.0), ("w", -3.0, 8.0), att, resolution=4 * workers,
                           rows_per_task=1, executor=pool, progress=False, **kw)      # warm the workers
-        t0 = time.perf_counter()
-        bs = studies.basin_map(spec, ("phi", -2.0, 12.0), ("w", -3.0, 8.0), att, resolution=n,
-                               executor=pool, progress=False, **kw)
-        wall = time.perf_counter() - t0
+        walls = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            bs = studies.basin_map(spec, ("phi", -2.0, 12.0), ("w", -3.0, 8.0), att, resolution=n,
+                                   executor=pool, progress=False, **kw)
+            walls.append(time.perf_counter() - t0)
     finally:
         pool.shutdown()
+    wall = min(walls)
     return {"workers": workers, "states": n * n, "blocks": len(bs.sweep.tasks), "wall_s": wall,
-            "states_per_s": n * n / wall, "failed": bs.sweep.n_failed}
+            "walls_s": walls, "states_per_s": n * n / wall, "failed": bs.sweep.n_failed}
 
 
 def prime() -> dict:
@@ -188,13 +201,13 @@ def main(argv: list[str] | None = None) -> int:
     res["throughput"] = []
     for w in (1, 2):
         log(f"throughput: {len(many)} folds on {w} worker(s)")
-        res["throughput"].append(throughput(many, w))
+        res["throughput"].append(throughput(many, w, 1 if q else 3))
     res["throughput_speedup"] = res["throughput"][1]["folds_per_s"] / res["throughput"][0]["folds_per_s"]
     res["basins"] = []
-    nb = 40 if q else 120
+    nb = 40 if q else 100
     for w in (1, 2):
         log(f"basins: {nb} x {nb} states on {w} worker(s)")
-        res["basins"].append(basin_rate(nb, w))
+        res["basins"].append(basin_rate(nb, w, 1 if q else 2))
     res["basins_speedup"] = res["basins"][1]["states_per_s"] / res["basins"][0]["states_per_s"]
     meta["total_s"] = time.perf_counter() - t_start
     meta["load_average"] = [round(v, 2) for v in os.getloadavg()]
