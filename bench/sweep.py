@@ -16,7 +16,8 @@ the closed form of :mod:`bench.closed_form`), in one run:
 
 Per-fold costs are cpu times of this process (steadier than wall time on a shared
 machine); throughputs are wall times (the load average is in the header: with other jobs
-on the cores the speed-up is not the machine's).
+on the cores the speed-up is not the machine's; "worker cpu / wall" says how many cores the
+workers actually got: about 2 on an idle 2-core machine, about 1 when other jobs hold one).
 
 Before the timed runs a child process fills the compiled-function cache
 (``CONTIN_COMPILE=sync``) unless ``CONTIN_COMPILE=off``; the header says which code ran.
@@ -137,7 +138,8 @@ def throughput(tasks, workers: int, repeat: int) -> dict:
         pool.shutdown()
     wall = min(walls)
     return {"workers": workers, "n": len(tasks), "chunks": len(res.chunks), "wall_s": wall,
-            "walls_s": walls, "folds_per_s": len(tasks) / wall, "failed": res.n_failed}
+            "walls_s": walls, "folds_per_s": len(tasks) / wall, "failed": res.n_failed,
+            "cores_used": res.cpu / res.elapsed}
 
 
 def basin_rate(n: int, workers: int, repeat: int) -> dict:
@@ -161,7 +163,8 @@ def basin_rate(n: int, workers: int, repeat: int) -> dict:
         pool.shutdown()
     wall = min(walls)
     return {"workers": workers, "states": n * n, "blocks": len(bs.sweep.tasks), "wall_s": wall,
-            "walls_s": walls, "states_per_s": n * n / wall, "failed": bs.sweep.n_failed}
+            "walls_s": walls, "states_per_s": n * n / wall, "failed": bs.sweep.n_failed,
+            "cores_used": bs.sweep.cpu / bs.sweep.elapsed}
 
 
 def prime() -> dict:
@@ -239,10 +242,14 @@ def report(res: dict, out: Path) -> str:
         f"  warm / cold per fold (cpu)          : {w['ratio_to_baseline']:8.3f}",
         f"  warm / base locate_fold (cpu)       : {w['ratio_to_base_locate']:8.3f}   (target 1 ms where locate_fold takes 7: "
         f"<= {TARGET_MS / 7:.3f}: {ok_ratio}; absolute <= {TARGET_MS:g} ms cpu: {ok})",
-        f"  folds per second, 1 worker          : {t1['folds_per_s']:8.0f}   [{t1['n']} folds, {t1['chunks']} chunks]",
-        f"  folds per second, 2 workers         : {t2['folds_per_s']:8.0f}   speed-up {res['throughput_speedup']:.2f}",
-        f"  basin states per second, 1 worker   : {s1['states_per_s']:8.0f}   [{s1['states']} states, {s1['blocks']} blocks]",
-        f"  basin states per second, 2 workers  : {s2['states_per_s']:8.0f}   speed-up {res['basins_speedup']:.2f}",
+        f"  folds per second, 1 worker          : {t1['folds_per_s']:8.0f}   [{t1['n']} folds, {t1['chunks']} chunks; "
+        f"worker cpu / wall {t1['cores_used']:.2f}]",
+        f"  folds per second, 2 workers         : {t2['folds_per_s']:8.0f}   speed-up {res['throughput_speedup']:.2f} "
+        f"[worker cpu / wall {t2['cores_used']:.2f}]",
+        f"  basin states per second, 1 worker   : {s1['states_per_s']:8.0f}   [{s1['states']} states, {s1['blocks']} blocks; "
+        f"worker cpu / wall {s1['cores_used']:.2f}]",
+        f"  basin states per second, 2 workers  : {s2['states_per_s']:8.0f}   speed-up {res['basins_speedup']:.2f} "
+        f"[worker cpu / wall {s2['cores_used']:.2f}]",
         f"total {res['meta']['total_s']:.1f} s; results in {out}",
     ]
     return "\n".join(lines)

@@ -261,6 +261,7 @@ class SweepResult:
     elapsed: float = 0.0
     out: Path | None = None
     workers: int = 1
+    cpu: float = 0.0          # cpu seconds the workers spent on the chunks computed in this run
 
     @property
     def ok(self) -> np.ndarray:
@@ -315,7 +316,7 @@ def run_chunk(job: Job, sweep_id: str, chunk: int, indices: Sequence[int],
     (or of the worker itself) fails the whole chunk, which is then not written and is
     computed again on resume.
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     state = job_state(job)
     memory: list = []
     results, failures = [], []
@@ -332,7 +333,8 @@ def run_chunk(job: Job, sweep_id: str, chunk: int, indices: Sequence[int],
         results.append(r)
     return encode({"format": FORMAT, "sweep": sweep_id, "chunk": chunk,
                    "indices": [int(i) for i in indices], "results": results,
-                   "failures": failures, "elapsed": time.perf_counter() - t0})
+                   "failures": failures, "elapsed": time.perf_counter() - t0,
+                   "cpu": time.process_time() - c0})
 
 
 # =============================================================================== the driver
@@ -543,6 +545,8 @@ def run(job: Job | Callable, tasks: Iterable[Any], *, executor=DEFAULT, workers:
     results: list = [None] * n
     fails: dict[int, Failure] = {}
 
+    cpu = {"computed": 0.0}
+
     def take(data: dict) -> None:
         for i, r in zip(data["indices"], data["results"]):
             results[i] = r
@@ -560,7 +564,9 @@ def run(job: Job | Callable, tasks: Iterable[Any], *, executor=DEFAULT, workers:
         nonlocal done
         if outdir is not None:
             _atomic_write(chunk_path(outdir, k), text)
-        take(decode(text))
+        data = decode(text)
+        take(data)
+        cpu["computed"] += float(data.get("cpu", 0.0))
         a, b = chunks[k]
         done += b - a
         bar(done)
@@ -606,7 +612,7 @@ def run(job: Job | Callable, tasks: Iterable[Any], *, executor=DEFAULT, workers:
     bar(done, final=True)
     res = SweepResult(tasks, results, [fails[i] for i in sorted(fails)], chunks, order,
                       computed=len(todo), reused=len(found), elapsed=time.perf_counter() - t0,
-                      out=outdir, workers=nw)
+                      out=outdir, workers=nw, cpu=cpu["computed"])
     if outdir is not None:
         _atomic_write(outdir / "summary.json", json.dumps(
             dict(res.to_json(), summary=res.summary()), indent=1, default=_default))
