@@ -23,7 +23,7 @@ import numpy as np
 
 from . import continuation
 from .errors import ModelError, OptionError, ParameterError
-from .sweep import FoldJob, Job, ModelSpec, SweepResult, atomic_save, run
+from .sweep import FoldJob, Job, ModelSpec, SweepResult, atomic_save, fold_seed, run
 
 __all__ = ["FoldCurveJob", "fold_surface", "FoldSurface", "plot_fold_surface", "sample",
            "parse_distribution", "uncertainty", "Uncertainty", "plot_uncertainty", "BasinJob",
@@ -59,6 +59,9 @@ class FoldCurveJob(Job):
     def setup(self):
         from .refine import Locator
         return Locator(self.model.build(), self.param, obj=self.obj, label=self.label)
+
+    def seed(self, tasks):
+        return fold_seed(self, tasks) if self.warm else []
 
     def solve(self, state, task, memory):
         found = state.find(dict(task), memory if self.warm else None)

@@ -29,10 +29,11 @@ identical to an uninterrupted run (every result goes through the same JSON encod
 whether it was computed now or read back).
 
 Warm starts (:class:`FoldJob`): the tasks of a chunk run in order in one process, and
-each one starts from the nearest finished task of its chunk (Newton's method on the
-fold's defining system, :mod:`contin.refine`); results therefore depend on the
-chunking (at round-off level, about 1e-13), never on the executor or the
-completion order.
+each one starts from the nearest finished task of its chunk, or from the *seed* (the
+point of the sweep's first task, located once by the process that runs the sweep and
+sent with every chunk) -- Newton's method on the fold's defining system,
+:mod:`contin.refine`.  Results therefore depend on the chunking (at round-off level,
+about 1e-13), never on the executor or the completion order.
 """
 from __future__ import annotations
 
@@ -148,6 +149,12 @@ class Job:
     def order(self, tasks: Sequence[Any]) -> list[int] | None:
         """An order in which to chunk the tasks (neighbours together), or None (input order)."""
         return None
+
+    def seed(self, tasks: Sequence[Any]) -> list:
+        """What every chunk's ``memory`` starts with (computed once, in the process that
+        runs the sweep, from the tasks in chunk order; must be picklable and must depend
+        on the tasks only, so that a resumed sweep gets the same): default nothing."""
+        return []
 
 
 @dataclasses.dataclass(frozen=True)
@@ -309,7 +316,7 @@ def _first_line(text: str, width: int = 160) -> str:
 
 # =============================================================================== the worker side
 def run_chunk(job: Job, sweep_id: str, chunk: int, indices: Sequence[int],
-              tasks: Sequence[Any]) -> str:
+              tasks: Sequence[Any], seed: Sequence[Any] = ()) -> str:
     """Compute one chunk (in a worker): the JSON text of its chunk file.
 
     Every task's exception is caught and recorded; only a failure of ``job.setup()``
@@ -318,7 +325,7 @@ def run_chunk(job: Job, sweep_id: str, chunk: int, indices: Sequence[int],
     """
     t0, c0 = time.perf_counter(), time.process_time()
     state = job_state(job)
-    memory: list = []
+    memory: list = list(seed)
     results, failures = [], []
     for i, task in zip(indices, tasks):
         try:
@@ -584,9 +591,10 @@ def run(job: Job | Callable, tasks: Iterable[Any], *, executor=DEFAULT, workers:
     def args(k: int):
         a, b = chunks[k]
         idx = order[a:b]
-        return job, sweep_id, k, idx, [tasks[i] for i in idx]
+        return job, sweep_id, k, idx, [tasks[i] for i in idx], seed
 
     futures: dict = {}
+    seed = job.seed([tasks[i] for i in order]) if todo else []
     try:
         if executor is None:        # one chunk after the other, here
             outcomes = ((k, functools.partial(run_chunk, *args(k))) for k in todo)
@@ -678,8 +686,27 @@ class FoldJob(Job):
         return morton_order([[_num(t.get(k)) if isinstance(t, Mapping) else math.nan for k in keys]
                              for t in tasks])
 
+    def seed(self, tasks):
+        return fold_seed(self, tasks) if self.warm else []
+
     def solve(self, state, task, memory):
         return state.solve(_values(task), memory if self.warm else None)
+
+
+def fold_seed(job: Job, tasks: Sequence[Any]) -> list:
+    """The special point of the first task (in chunk order) that can be located, located
+    here once: every chunk starts from it (Newton's method from the seed instead of a full
+    ``locate`` for each chunk's first task).  Empty if none of the first few is found."""
+    try:
+        state = job_state(job)
+    except Exception:                # the chunks fail with this error, recorded there
+        return []
+    for task in tasks[:4]:
+        try:
+            return [state.find(_values(task))]
+        except Exception:            # that task will fail in its chunk, recorded there
+            continue
+    return []
 
 
 def _num(v) -> float:

@@ -47,10 +47,11 @@ def serial():
 
 
 def test_warm_starts_agree_with_the_closed_form(serial):
-    """Every chunk's first task is a full locate, the others Newton from a neighbour, and
-    all agree with the closed form; a cold sweep (no warm start) gives the same folds."""
+    """Every task is Newton from a neighbour (or from the seed: the first task, located once
+    by the driver), all agree with the closed form; a cold sweep (no warm start) gives the
+    same folds."""
     methods = [r["method"] for r in serial.results]
-    assert methods.count("locate") == 3 and methods.count("newton") == 9
+    assert methods.count("newton") == 12
     assert all(1 <= r["iterations"] <= 8 for r in serial.results if r["method"] == "newton")
     cold = sweep.run(sweep.FoldJob(SPEC, "Omega2", warm=False), TASKS, executor=None, chunk_size=4)
     assert [r["method"] for r in cold.results] == ["locate"] * len(TASKS)
@@ -286,7 +287,7 @@ def test_grazing_of_another_model_is_warm_started_too():
     res = sweep.run(sweep.FoldJob(spec, "A", obj="non-impacting"), tasks, executor=None,
                     chunk_size=len(tasks))
     assert res.n_failed == 0, res.summary()
-    assert [r["method"] for r in res.results].count("newton") == len(tasks) - 1
+    assert [r["method"] for r in res.results].count("newton") == len(tasks)
     for t, r in zip(tasks, res.results):
         assert r["monitor"] == "watch[free:impact]"
         assert abs(r["A"] - 1.0 * np.hypot(1.0 - t["w"] ** 2, t["c"] * t["w"])) < 1e-9
