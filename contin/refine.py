@@ -125,6 +125,15 @@ class Refiner:
         _, _, M, _, X = s.evaluate(z)
         return z, it, M, X
 
+    def _check_real(self, s: System, M: np.ndarray, X: np.ndarray) -> None:
+        """NoSolution unless the terminal monitors and the other watches are positive."""
+        for mon, m in zip(s.monitors, M):
+            if mon.terminal and not m > 0:
+                raise NoSolution(f"refined point is virtual ({mon.message})")
+        for j, (w, m) in enumerate(zip(s.problem.watches, pal.watch_values(s, X))):
+            if j != self.watch and not m > 0:
+                raise NoSolution(f"refined point is virtual ({w.message})")
+
     def refine(self, values: Mapping[str, float], u: np.ndarray, value: float,
                bounds: tuple[float, float] | None = None) -> tuple[np.ndarray, float, int]:
         """``(u, located value, Newton iterations)`` at ``values`` (all parameters; the
@@ -145,18 +154,14 @@ class Refiner:
             z, it, M, X = self._newton(s, y0)
             its += it
             y, v = z[: s.n_u].copy(), float(z[-1])
+            # a virtual point is refused before any (costly) refinement of the integration
+            self._check_real(s, M, X)
             finer = continuation.planned(s.problem, y, s.params(z), X)
             if finer is None:
                 break
             self.problem = finer
         else:
             raise NoSolution("the integration does not meet its tolerance at the refined point")
-        for mon, m in zip(s.monitors, M):
-            if mon.terminal and not m > 0:
-                raise NoSolution(f"refined point is virtual ({mon.message})")
-        for j, (w, m) in enumerate(zip(s.problem.watches, pal.watch_values(s, X))):
-            if j != self.watch and not m > 0:
-                raise NoSolution(f"refined point is virtual ({w.message})")
         if bounds is not None and not bounds[0] <= v <= bounds[1]:
             raise NoSolution(f"refined {self.param}={v:.10g} outside [{bounds[0]:g}, {bounds[1]:g}]")
         self.model.validate(dict(values, **{self.param: v}))
