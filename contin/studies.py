@@ -22,6 +22,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import continuation
+from .basins import BasinMap
 from .errors import ModelError, OptionError, ParameterError
 from .sweep import FoldJob, Job, ModelSpec, SweepResult, atomic_save, fold_seed, run
 
@@ -400,20 +401,13 @@ class BasinJob(Job):
 
 
 @dataclasses.dataclass
-class BasinSweep:
-    """An assembled basin map: ``labels[i, j]`` for ``(x[j], y[i])``, index into ``names``
-    (-1 undecided, -2 a block that failed)."""
+class BasinSweep(BasinMap):
+    """A :class:`contin.basins.BasinMap` assembled from blocks: ``labels[i, j]`` for
+    ``(x[j], y[i])``, index into ``names`` (-1 undecided, -2 a block that failed);
+    ``batch`` is None (the simulated states stay with the workers), ``elapsed`` the wall
+    time of the sweep, ``sweep`` its :class:`contin.sweep.SweepResult`."""
 
-    axes: tuple[str, str]
-    x: np.ndarray
-    y: np.ndarray
-    extent: tuple[float, float, float, float]
-    labels: np.ndarray
-    names: tuple[str, ...]
-    sweep: SweepResult
-
-    def fraction(self, name: str) -> float:
-        return float(np.mean(self.labels == self.names.index(name)))
+    sweep: SweepResult | None = None
 
 
 def basin_map(spec: ModelSpec, x: tuple, y: tuple, attractors: Sequence[Mapping[str, Any]], *,
@@ -453,9 +447,12 @@ def basin_map(spec: ModelSpec, x: tuple, y: tuple, attractors: Sequence[Mapping[
             names = tuple(r["names"])
     if not names and res.failures:
         names = tuple(a.get("name") or a.get("kind") for a in attractors)
+    model = spec.build()
     return BasinSweep((x[0], y[0]), _cells(float(x[1]), float(x[2]), nx),
                       _cells(float(y[1]), float(y[2]), ny),
-                      (float(x[1]), float(x[2]), float(y[1]), float(y[2])), labels, names, res)
+                      (float(x[1]), float(x[2]), float(y[1]), float(y[2])), labels, names,
+                      model.validate(dict(values or {})), mode0 or next(iter(model.modes)),
+                      float(t_end), float(dt), res.elapsed, None, sweep=res)
 
 
 def plot_basins(bs: BasinSweep, path) -> str:
