@@ -116,7 +116,7 @@ class Refiner:
             z, it, _, M, X = pal.newton(s, y0, border, opts.locate_tol, 2 * opts.max_newton)
             return z, it, M, X
         prob = s.problem
-        tau0 = float(prob.watch_minima(s.evaluate(y0)[4])[1][self.watch])
+        tau0 = _minimum_time(prob, s.evaluate(y0)[4], self.watch)
         if not np.isfinite(tau0):
             raise ConvergenceError("no interior minimum of the watch to start from")
         z, tau, it = pal.touch(s, self.watch, y0, tau0, opts.locate_tol, 2 * opts.max_newton)
@@ -166,6 +166,17 @@ class Refiner:
             raise NoSolution(f"refined {self.param}={v:.10g} outside [{bounds[0]:g}, {bounds[1]:g}]")
         self.model.validate(dict(values, **{self.param: v}))
         return y, v, its
+
+
+def _minimum_time(prob, X: np.ndarray, k: int) -> float:
+    """Time of the interior minimum of watch ``k`` in its segment, from a kernel's extras
+    ``X``.  ``Problem.watch_minima`` gives a positive lower bound and no time for a watch
+    bounded away from zero; the lower bounds (after the segments' error estimates in
+    ``X``) are zeroed here so that the exact minimum and its time are computed."""
+    X = np.array(X, float)
+    c, nw = len(prob.segment_modes), len(prob.watches)
+    X[c:c + nw] = np.minimum(X[c:c + nw], 0.0)
+    return float(prob.watch_minima(X)[1][k])
 
 
 @dataclasses.dataclass
