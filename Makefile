@@ -11,7 +11,7 @@ all: test
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,dask]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -27,6 +27,7 @@ fig2 fig3 fig4 fig5 fig6 fig7 fig8 fig9 fig10 fig11 basins report: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m bench
+	$(PY) -m bench.sweep
 
 clean:
 	rm -rf $(VENV) build *.egg-info

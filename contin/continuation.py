@@ -34,6 +34,8 @@ _KINDS = {FixedPointObject: FixedPoint, CycleObject: Cycle, GrazingObject: Grazi
 #: One computation at a time per process: the problems' compiled functions evaluate into
 #: shared buffers (threads calling the front door are serialised, not corrupted)
 _LOCK = threading.RLock()
+#: The lock, for callers that evaluate problems directly (e.g. :mod:`contin.refine`).
+LOCK = _LOCK
 #: values tried between start and stop when the object exists at neither
 SCAN = 8
 _PROBLEMS: dict[tuple, Problem] = {}

@@ -169,14 +169,8 @@ class Refiner:
 
 
 def _minimum_time(prob, X: np.ndarray, k: int) -> float:
-    """Time of the interior minimum of watch ``k`` in its segment, from a kernel's extras
-    ``X``.  ``Problem.watch_minima`` gives a positive lower bound and no time for a watch
-    bounded away from zero; the lower bounds (after the segments' error estimates in
-    ``X``) are zeroed here so that the exact minimum and its time are computed."""
-    X = np.array(X, float)
-    c, nw = len(prob.segment_modes), len(prob.watches)
-    X[c:c + nw] = np.minimum(X[c:c + nw], 0.0)
-    return float(prob.watch_minima(X)[1][k])
+    """Time of the interior minimum of watch ``k`` in its segment, from a kernel's extras."""
+    return float(prob.watch_minima(X, exact=True)[1][k])
 
 
 @dataclasses.dataclass
@@ -247,10 +241,10 @@ class Locator:
         """The point at ``values`` (overrides of the base values), warm-started from the
         nearest entry of ``memory`` (a list of :class:`Found`, appended to).
 
-        Holds the engine's lock (``continuation._LOCK``: compiled functions evaluate into
+        Holds the engine's lock (``continuation.LOCK``: compiled functions evaluate into
         shared buffers), so threads of one process (dask workers with several threads)
         take turns."""
-        with continuation._LOCK:
+        with continuation.LOCK:
             return self._find(values, memory)
 
     def _find(self, values: Mapping[str, float], memory: list | None) -> Found:

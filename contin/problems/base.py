@@ -229,7 +229,8 @@ class Problem:
         """Integration error estimate of each segment, from a kernel's extra outputs."""
         return extra[: len(self.segment_modes)] if len(extra) else np.zeros(0)
 
-    def watch_minima(self, extra: np.ndarray, dense: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def watch_minima(self, extra: np.ndarray, dense: bool = False,
+                     exact: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Interior minimum of every watch and its time in the segment, from a kernel's
         extra outputs (the watches' values and rates at the macro-step nodes), or, with
         ``dense``, from point data ``H`` with points along the last axis (arrays of shape
@@ -237,16 +238,17 @@ class Problem:
 
         From the kernel, a watch whose cubic Hermite interpolant is bounded away from zero
         gets that positive lower bound (and time NaN) instead of its exact minimum: only
-        the sign matters there, and the exact minimum is computed where it is near zero.
+        the sign matters there, and the exact minimum is computed where it is near zero
+        (everywhere with ``exact``).
         """
         nw = len(self.watches)
         if dense:
             sizes, c, lb = self.dense_watch_nodes, 0, None
         else:
             c = len(self.segment_modes)
-            sizes, lb = self.watch_nodes, extra[c:c + nw]
+            sizes, lb = self.watch_nodes, (None if exact else extra[c:c + nw])
             c += nw
-            if np.all(lb > 0):
+            if lb is not None and np.all(lb > 0):
                 return lb, np.full(nw, np.nan)
         mins, times = [], []
         for k, (w, n) in enumerate(zip(self.watches, sizes)):
