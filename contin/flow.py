@@ -113,7 +113,7 @@ class IntegrationOptions:
         return 2 * len(self.sequence) - 2
 
 
-EXPLICIT, STIFF, EXACT = "explicit", "stiff", "exact"
+EXPLICIT, STIFF = "explicit", "stiff"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -76,19 +76,32 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
     that update, below the tolerance).  Convergence is judged on the scaled
     update.  Raises ConvergenceError.
     """
-    s = system.scale
-    prev = math.inf
     if fused is not None:
         zf, done, J, M, X, ok = system.correct(z, fused, tol)
         if ok:
             return zf, done, J, M, X
         # not converged in the fused iterations: Newton's method from the start, as without
         # fusion (a hard step is decided exactly as before)
-    for it in range(1, max_iter + 1):
+    last = {}
+
+    def linear(z):
         G, J, M, Mj, X = system.evaluate(z)
         b, bg = border(z, M, Mj)
-        A = np.vstack([J, bg])
-        r = np.concatenate([G, [b]])
+        last.update(J=J, M=M, X=X)
+        return np.vstack([J, bg]), np.concatenate([G, [b]])
+
+    z, it = _iterate(linear, z, system.scale, tol, max_iter)
+    return z, it, last["J"], last["M"], last["X"]
+
+
+def _iterate(linear, z: np.ndarray, s: np.ndarray, tol: float, max_iter: int):
+    """Newton's method ``z <- z - A^-1 r`` with ``(A, r) = linear(z)``, converged on the
+    update scaled by ``s`` (or Deuflhard's estimate of the error left after it,
+    ``theta/(1-theta) |dz|`` with contraction ``theta = |dz|/|dz_prev|``).  Returns
+    ``(z, iterations)``; raises ConvergenceError."""
+    prev = math.inf
+    for it in range(1, max_iter + 1):
+        A, r = linear(z)
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(r))):
             raise ConvergenceError("non-finite residual")
         try:
@@ -98,11 +111,9 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
         z = z + dz
         step = float(np.max(np.abs(dz / s)))
         bound = tol * (1.0 + float(np.max(np.abs(z / s))))
-        # converged: the update is below tolerance, or (Deuflhard's estimate) the error
-        # left after it, theta/(1-theta) * |dz| with contraction theta = |dz|/|dz_prev|, is
         theta = step / prev
         if step <= bound or (it > 1 and theta < 0.5 and theta / (1 - theta) * step <= bound):
-            return z, it, J, M, X
+            return z, it
         prev = step
     raise ConvergenceError(f"no convergence in {max_iter} iterations")
 
@@ -117,28 +128,15 @@ def touch(system: System, k: int, z: np.ndarray, tau: float, tol: float,
     s = np.append(system.scale, 1.0 + abs(tau))
     free = system.free_idx
     n_u = system.n_u
-    prev = math.inf
-    w = np.append(z, tau)
-    for it in range(1, max_iter + 1):
+
+    def linear(w):
         G, J, _, _, _ = system.evaluate(w[:-1])
         c, cu, cp, ct = (np.array(a) for a in fn(w[:n_u], system.params(w[:-1]), w[-1]))
-        rows = np.hstack([cu, cp[:, free], ct])
-        A = np.vstack([np.hstack([J, np.zeros((J.shape[0], 1))]), rows])
-        r = np.concatenate([G, c.ravel()])
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(r))):
-            raise ConvergenceError("non-finite residual")
-        try:
-            dw = np.linalg.solve(A, -r)
-        except np.linalg.LinAlgError:
-            raise ConvergenceError("singular Jacobian") from None
-        w = w + dw
-        step = float(np.max(np.abs(dw / s)))
-        bound = tol * (1.0 + float(np.max(np.abs(w / s))))
-        theta = step / prev
-        if step <= bound or (it > 1 and theta < 0.5 and theta / (1 - theta) * step <= bound):
-            return w[:-1], float(w[-1]), it
-        prev = step
-    raise ConvergenceError(f"no convergence in {max_iter} iterations")
+        A = np.vstack([np.hstack([J, np.zeros((J.shape[0], 1))]), np.hstack([cu, cp[:, free], ct])])
+        return A, np.concatenate([G, c.ravel()])
+
+    w, it = _iterate(linear, np.append(z, tau), s, tol, max_iter)
+    return w[:-1], float(w[-1]), it
 
 
 def tangent(J: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:

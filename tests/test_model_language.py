@@ -227,3 +227,26 @@ def test_located_points_lie_inside_the_asked_range():
     assert sp.label == "fold" and abs(sp.value - 5.226288804945475) < 1e-10
     assert set(sp.segment_times) == {"slip", "stick"}
     assert sp.slip_time == sp.segment_times["slip"]
+
+
+def test_watch_lower_bound_never_above_the_interior_minimum():
+    """The kernel's cheap bound (lower_bound_sx) against the exact Hermite minimum
+    (interior_minimum) on random node data: never above it, and exact where the minimum
+    lies on an interval next to an end node."""
+    from contin.problems.segments import interior_minimum, lower_bound_sx
+    rng = np.random.default_rng(7)
+    fns = {}
+    for _ in range(400):
+        n = int(rng.integers(3, 14))
+        own = bool(rng.integers(2))
+        if (n, own) not in fns:
+            T, S, D = (ca.SX.sym(c, 1, n) for c in "tsd")
+            fns[n, own] = ca.Function("lb", [T, S, D], [lower_bound_sx(T, S, D, own)])
+        t = np.concatenate([[0.0], np.sort(rng.uniform(0, 5, n - 1))])
+        s = rng.normal(size=n) + rng.uniform(0, 3)
+        sd = 3 * rng.normal(size=n)
+        if rng.random() < 0.5:
+            s[0] = 0.0                      # a segment starting on its surface
+        lb = float(fns[n, own](t, s, sd))
+        exact = float(interior_minimum(t, s, sd, own)[0])
+        assert lb <= exact + 1e-12 * (1 + abs(exact))

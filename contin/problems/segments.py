@@ -18,14 +18,13 @@ Segment labels: the mode's name where the mode appears once in a signature, else
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections import Counter
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
-from ..flow import EXACT, IntegrationOptions, SegmentPlan, is_constant, segment_flow
+from ..flow import IntegrationOptions, SegmentPlan, segment_flow
 from ..model import HybridModel
 
 
@@ -119,15 +118,6 @@ def sampled(model: HybridModel, mode: str, expr: ca.SX, states: list[ca.SX],
     return ca.horzcat(*vals), ca.horzcat(*rates)
 
 
-def plan_scheme(model: HybridModel, mode: str, plan: SegmentPlan) -> SegmentPlan:
-    """A constant vector field is integrated exactly, whatever was planned."""
-    n, m = len(model.state_names), len(model.parameters)
-    f = model.vector_field(mode)
-    if is_constant(lambda x, q: f(x, q), n, m):
-        return SegmentPlan(plan.steps, EXACT)
-    return plan
-
-
 def interior_minimum(t: np.ndarray, s: np.ndarray, sd: np.ndarray,
                      own_exit: bool) -> tuple[np.ndarray, np.ndarray]:
     """Minimum over the interior of a segment of the cubic Hermite interpolant of the
@@ -178,59 +168,10 @@ def interior_minimum(t: np.ndarray, s: np.ndarray, sd: np.ndarray,
     return best, where
 
 
-def _interval_minimum(h: float, g0: float, g1: float, d0: float, d1: float) -> float:
-    """Smallest value of the cubic Hermite interpolant at its interior critical points on
-    an interval (inf if it has none there)."""
-    m0, m1 = d0 * h, d1 * h
-    a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
-    b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
-    c = m0
-    roots = []
-    if a != 0:
-        disc = b * b - 4 * a * c
-        if disc >= 0:
-            q = math.sqrt(disc)
-            roots = [(-b + q) / (2 * a), (-b - q) / (2 * a)]
-    elif b != 0:
-        roots = [-c / b]
-    best = math.inf
-    for r in roots:
-        if 1e-9 < r < 1 - 1e-9:
-            v = ((2 * r**3 - 3 * r**2 + 1) * g0 + (r**3 - 2 * r**2 + r) * m0
-                 + (-2 * r**3 + 3 * r**2) * g1 + (r**3 - r**2) * m1)
-            best = min(best, v)
-    return best
-
-
-def lower_bound(t: np.ndarray, s: np.ndarray, sd: np.ndarray, own_exit: bool) -> float:
-    """A lower bound of :func:`interior_minimum` for one segment's nodes, cheap where the
-    watch is far from zero: the interior nodes' values, the exact minimum on the intervals
-    next to an end node (where a segment starts or ends on the surface), and on the other
-    intervals ``min(s0, s1) - 4/27 h (|s0'| + |s1'|)``, below which the cubic Hermite
-    interpolant never falls."""
-    n = s.shape[0]
-    last = n - 2 if own_exit else n - 1            # intervals [0, last)
-    if last <= 0:
-        return math.inf
-    inner = float(np.min(s[1:n - 1], initial=math.inf))
-    h = np.diff(t[:last + 1])
-    ends = {0} | ({last - 1} if not own_exit else set())
-    best = inner
-    for k in ends:
-        best = min(best, _interval_minimum(float(h[k]), float(s[k]), float(s[k + 1]),
-                                           float(sd[k]), float(sd[k + 1])))
-    if last > 2 or (last == 2 and own_exit):
-        lo = 1
-        hi = last - 1 if not own_exit else last
-        if hi > lo:
-            mid = np.minimum(s[lo:hi], s[lo + 1:hi + 1]) - (4.0 / 27.0) * h[lo:hi] * (
-                np.abs(sd[lo:hi]) + np.abs(sd[lo + 1:hi + 1]))
-            best = min(best, float(mid.min()))
-    return best
-
-
 def _interval_minimum_sx(h, g0, g1, d0, d1) -> ca.SX:
-    """:func:`_interval_minimum` as a CasADi expression (evaluated, never differentiated)."""
+    """Smallest value of the cubic Hermite interpolant at its interior critical points on
+    an interval of length ``h`` (inf if it has none there), as a CasADi expression
+    (evaluated with the kernel, never differentiated)."""
     m0, m1 = d0 * h, d1 * h
     a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
     b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
@@ -253,8 +194,12 @@ def _interval_minimum_sx(h, g0, g1, d0, d1) -> ca.SX:
 
 
 def lower_bound_sx(t: ca.SX, s: ca.SX, sd: ca.SX, own_exit: bool) -> ca.SX:
-    """:func:`lower_bound` as a CasADi expression of node rows (computed with the kernel,
-    so that the continuation's Python loop only compares numbers)."""
+    """A lower bound of :func:`interior_minimum` from node rows, cheap where the watch is
+    far from zero: the interior nodes' values, the exact minimum on the intervals next to
+    an end node (where a segment starts or ends on the surface), and on the other intervals
+    ``min(s0, s1) - 4/27 h (|s0'| + |s1'|)``, below which the cubic Hermite interpolant
+    never falls.  Computed with the kernel, so that the continuation's Python loop only
+    compares numbers."""
     n = s.shape[1]
     last = n - 2 if own_exit else n - 1
     if last <= 0:
