@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 import threading
 from typing import Iterable, Mapping, Sequence
 
@@ -75,13 +76,19 @@ def _interval(model: HybridModel, name: str, bounds: tuple[float, float] | None,
     q = model.parameters[name]
     if bounds is None:
         return q.closed_range()
+    what = (f"{caller}: bounds of {name} must be two numbers (low, high), e.g. (4.0, 6.0); "
+            f"got {bounds!r}")
+    if isinstance(bounds, (str, bytes, dict)) or not hasattr(bounds, "__len__"):
+        raise OptionError(what)
     try:
         if len(bounds) != 2:
             raise ValueError
+        for b in bounds:
+            if isinstance(b, (bool, np.bool_, str, bytes)) or not isinstance(b, numbers.Real):
+                raise ValueError
         lo, hi = float(bounds[0]), float(bounds[1])
     except (TypeError, ValueError, IndexError):
-        raise OptionError(f"{caller}: bounds of {name} must be two numbers (low, high), "
-                          f"got {bounds!r}") from None
+        raise OptionError(what) from None
     if not lo < hi:
         raise OptionError(f"{caller}: bounds of {name} must satisfy low < high, got ({lo:g}, {hi:g})")
     return q.check(lo), q.check(hi)
@@ -208,6 +215,7 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
     for _ in range(4 * REFINEMENTS):
         if tr.stop_kind != "accuracy":
             break
+        # re-plan where the estimate grew too large, go on from the last accepted point
         z = tr.refine_at
         _, _, _, _, X = system.evaluate(z)
         try:
@@ -217,18 +225,26 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
             break
         if finer is None:
             finer = system.problem
-        new = System(finer, system.model.pdict(system.params(z)), system.free, system.pinned,
+        last = tr.Y[-1]
+        new = System(finer, system.model.pdict(system.params(last)), system.free, system.pinned,
                      system.spans)
         new.scale = system.scale.copy()     # same arclength units as the coarse piece
         try:
-            y1, _, _, _ = pal.solve_at(new, z, opts)
+            y1, _, _, _ = pal.solve_at(new, last, opts)
         except ConvergenceError:
             tr.stop_reason += " (re-planned integration did not converge there)"
             break
-        rest = pal.trace(new, y1, direction, limits, opts, along=tr.tangent)
-        n = len(tr.Y)
-        events = tr.events + [dataclasses.replace(e, index=e.index + n) for e in rest.events]
-        tr = pal.Trace(tr.Y + rest.Y, tr.newton_iterations + rest.newton_iterations,
+        left = opts.max_points - len(tr.Y) + 1
+        if left < 2:
+            tr.stop_reason = f"maximum number of points ({opts.max_points}) reached"
+            tr.stop_kind = "max_points"
+            break
+        rest = pal.trace(new, y1, direction, limits, dataclasses.replace(opts, max_points=left),
+                         along=tr.tangent)
+        n = len(tr.Y) - 1            # rest starts at the last accepted point, re-solved
+        events = [e for e in tr.events if e.index < n] + \
+                 [dataclasses.replace(e, index=e.index + n) for e in rest.events]
+        tr = pal.Trace(tr.Y[:n] + rest.Y, tr.newton_iterations[:n] + rest.newton_iterations,
                        events, rest.stop_reason, rest.tangent, rest.stop_kind, rest.refine_at)
         system = new
     return system, tr
