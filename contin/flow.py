@@ -56,7 +56,7 @@ class IntegrationOptions:
         Most macro steps a segment may get (default 768).  A segment that needs more is
         refused with a message naming this option.
     resolution : float
-        Largest ``(T/steps) * |f_x|_F`` (step length times the Frobenius norm of the
+        Largest ``(T/steps) * max(-Re lambda(f_x))`` (step length times the fastest decay rate of the
         vector field's Jacobian) for which the explicit scheme is used (default 2.0);
         beyond it a segment counts as stiff.
     """

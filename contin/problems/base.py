@@ -284,18 +284,28 @@ class Problem:
         raise NotImplementedError
 
     def stiffness(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """``(T_i / steps_i) * |f_x(x0_i)|_F`` per segment: a step length in units of the
-        vector field's fastest rate (explicit steps are limited by stability beyond ~2)."""
+        """``(T_i / steps_i) * max(-Re lambda)`` per segment, ``lambda`` the eigenvalues of
+        ``f_x`` at the segment's start: a step length in units of the fastest decay
+        (explicit steps are limited by stability, not accuracy, beyond about 2).  Fast
+        rotation does not count: it must be resolved by any scheme."""
         if self._stiffness is None:
-            out = []
+            m = self._built
+            outs = []
             for i, mode in enumerate(self.segment_modes):
-                m = self._built
-                jf = ca.Function("fx", [m.x, m.psym], [ca.norm_fro(ca.jacobian(m.modes[mode].field, m.x))])
-                T = self._u[self.segment_time_index[i]]
-                out.append(T / self.plan[i].steps * jf(self._segment_start(i), self._p))
+                jf = ca.Function("fx", [m.x, m.psym], [ca.densify(ca.jacobian(m.modes[mode].field, m.x))])
+                outs.append(ca.vertcat(self._u[self.segment_time_index[i]],
+                                       ca.vec(jf(self._segment_start(i), self._p))))
             self._stiffness = ca.Function("stiffness", [self._u, self._p],
-                                          [ca.vertcat(*out) if out else ca.SX(0, 1)])
-        return np.array(self._stiffness(u, p)).ravel()
+                                          [ca.vertcat(*outs) if outs else ca.SX(0, 1)])
+        n = len(self.model.state_names)
+        out = np.array(self._stiffness(u, p)).ravel()
+        z = []
+        for i, pl in enumerate(self.plan):
+            T, J = out[i * (n * n + 1)], out[i * (n * n + 1) + 1:(i + 1) * (n * n + 1)]
+            J = J.reshape((n, n), order="F")
+            decay = float(np.max(-np.linalg.eigvals(J).real, initial=0.0)) if np.all(np.isfinite(J)) else np.inf
+            z.append(T / pl.steps * decay)
+        return np.array(z)
 
     def batch_pointdata(self, U: np.ndarray, P: np.ndarray) -> list[np.ndarray]:
         """Orbit samples, observables, their time derivatives, stability matrices and
