@@ -14,7 +14,9 @@ NAME = "profile"
 
 #: categories of :func:`split`, tested in order on "file:function" of each profiled function
 CATEGORIES = (
-    ("kernel evaluations (CasADi)", ("casadi",)),
+    # contin.compiled.Evaluator.__call__ runs the kernel through CasADi's buffer interface (a
+    # C call cProfile does not list separately): its own time is the kernel evaluation
+    ("kernel evaluations (CasADi)", ("casadi", "compiled.py:__call__")),
     ("linear algebra (numpy/scipy linalg)", ("linalg", "lapack")),
     ("guess simulation (scipy.integrate, optimize)", ("scipy/integrate", "scipy/optimize")),
     ("numpy (other)", ("numpy",)),

@@ -83,9 +83,10 @@ def elements(ctx: Context) -> dict[str, Any]:
             rows.append(row)
             try:
                 integ = lumped_integration(N)
-                row["integration"] = None if integ is None else dataclasses.asdict(integ)
+                row["integration"] = None if integ is None else repr(integ)
                 row["build_model_s"], m = once(lambda: lumped_drillstring.model(N=N, Omega2=START))
                 row["build_problem_s"], _ = once(lambda: continuation.problem(m, "stick-slip", integ))
+                row["rss_after_build_mb"] = rss_mb().get("rss_mb")
                 opts = ContinuationOptions(max_step=ELEMENT_MAX_STEP)
                 call = lambda: continuation.branch(m, "stick-slip", "Omega2", START, 7.0, options=opts,
                                                    integration=integ)
@@ -106,7 +107,7 @@ def elements(ctx: Context) -> dict[str, Any]:
                 row["tracemalloc_peak_mb"] = traced_peak_mb(call)
                 row.update(rss_mb())
             except Exception as e:  # noqa: BLE001 - a size the engine cannot do is a result
-                row["error"] = f"{type(e).__name__}: {str(e)[:300]}"
+                row["error"] = f"{type(e).__name__}: {' '.join(str(e).split())[:240]}"
                 log(f"scaling: N = {N} failed: {row['error']}")
     finally:
         if saved is None:
@@ -144,11 +145,11 @@ def report(r: dict[str, Any]) -> list[str]:
         L.append(f"(scaling) stick-slip branch in Omega2 from 3, max_step={sc['max_step']}, capped by max_points")
         L.append(f"{'max_points':>10} {'points':>7} {'Omega2 end':>11} {'wall warm':>11} {'per point':>10} "
                  f"{'marginal':>9} {'Newton/pt':>9} {'tracemalloc':>12} {'RSS':>9}")
-        for r in sc["rows"]:
-            L.append(f"{r['max_points']:>10} {r['points']:>7} {r['omega2_end']:>11.5f} {fmt_t(r['median_s']):>11} "
-                     f"{fmt_ms(r['ms_per_point']):>10} {fmt_ms(r.get('marginal_ms_per_point')):>9} "
-                     f"{r['newton_per_point']:>9.2f} "
-                     f"{r['tracemalloc_peak_mb']:>9.2f} MB {r.get('rss_mb', float('nan')):>6.0f} MB")
+        for x in sc["rows"]:
+            L.append(f"{x['max_points']:>10} {x['points']:>7} {x['omega2_end']:>11.5f} {fmt_t(x['median_s']):>11} "
+                     f"{fmt_ms(x['ms_per_point']):>10} {fmt_ms(x.get('marginal_ms_per_point')):>9} "
+                     f"{x['newton_per_point']:>9.2f} "
+                     f"{x['tracemalloc_peak_mb']:>9.2f} MB {x.get('rss_mb', float('nan')):>6.0f} MB")
         L.append(f"   per-point cost at {sc['rows'][-1]['max_points']} / at {sc['rows'][0]['max_points']} "
                  f"points: {sc['per_point_ratio_last_first']:.2f} (1 = linear; marginal = extra time per extra point)")
     el = r.get("elements")
