@@ -204,11 +204,26 @@ def contin_script() -> str | None:
     return shutil.which("contin")
 
 
-def run_child(cmd: list[str], env: dict[str, str], timeout: float = 120.0) -> dict[str, Any]:
-    """Run ``cmd`` once; wall time, exit code, output, peak RSS of the child (os.wait4)."""
+def _address_space_limit(mb: float | None):
+    if not mb:
+        return None
+
+    def limit() -> None:
+        import resource
+        b = int(mb * 2 ** 20)
+        resource.setrlimit(resource.RLIMIT_AS, (b, b))
+    return limit
+
+
+def run_child(cmd: list[str], env: dict[str, str], timeout: float = 120.0,
+              limit_mb: float | None = None) -> dict[str, Any]:
+    """Run ``cmd`` once; wall time, exit code, output, peak RSS of the child (os.wait4).
+    ``limit_mb`` caps the child's address space (a model too big for the machine fails in
+    its own process instead of making the kernel's OOM killer pick a victim)."""
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
-        p = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=env, cwd=ROOT)
+        p = subprocess.Popen(cmd, stdout=out, stderr=err, stdin=subprocess.DEVNULL, env=env, cwd=ROOT,
+                             preexec_fn=_address_space_limit(limit_mb))
         deadline = t0 + timeout
         status, ru = None, None
         while True:

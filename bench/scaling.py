@@ -14,15 +14,17 @@ the model.
 """
 from __future__ import annotations
 
-import dataclasses
+import json
 import os
+import sys
+import time
 from typing import Any
 
 import numpy as np
 
-from bench.common import (TARGETS, Context, fit_exponent, fmt_ms, fmt_t, log, once, per_point, repeat,
-                          rss_mb, target, timing, traced_peak_mb, warm_up)
-from bench.profile import split, split_text
+from bench.common import (ROOT, TARGETS, Context, fit_exponent, fmt_ms, fmt_t, log, per_point, repeat,
+                          rss_mb, run_child, target, timing, traced_peak_mb, warm_up)
+from bench.profile import split_text
 
 NAME = "scaling"
 SCALING_STEP = 0.002                 # max_step of the long branch (stick-slip in Omega2 from 3)
@@ -30,21 +32,6 @@ ELEMENTS = (1, 2, 4, 8, 16)
 ELEMENTS_QUICK = (1, 2)
 START = 3.0                          # Omega2 where every N's branch and fold search start
 ELEMENT_MAX_STEP = 0.04              # as the pendulum's branch row
-
-
-def lumped_integration(N: int):
-    """Integration options for the chain's fast internal modes.
-
-    The engine before the model-language change picks macro steps from ``(T/steps) * |f_x|_F
-    <= resolution`` with at most 48 steps; the chain's Jacobian norm grows like N^2 * sqrt(N)
-    (stiffness over inertia), so N >= 2 needs a looser bound and more steps.  An engine whose
-    IntegrationOptions has no ``resolution`` chooses its steps from an error estimate: its
-    defaults are used."""
-    from contin import IntegrationOptions
-    names = {f.name for f in dataclasses.fields(IntegrationOptions)}
-    if N == 1 or "resolution" not in names:
-        return None
-    return IntegrationOptions(steps=24, resolution=50.0, max_steps=2000)
 
 
 def points(ctx: Context) -> dict[str, Any]:
@@ -68,58 +55,112 @@ def points(ctx: Context) -> dict[str, Any]:
     return {"object": "stick-slip", "parameter": "Omega2", "from": 3.0, "max_step": SCALING_STEP,
             "rows": rows, "per_point_ratio_last_first": rows[-1]["ms_per_point"] / rows[0]["ms_per_point"]}
 
+CHILD = r"""
+import json, resource, sys, time
+sys.path.insert(0, {root!r})
+from bench.profile import split
+from contin import IntegrationOptions, continuation
+from contin.models import lumped_drillstring
+from contin.options import ContinuationOptions
+N, variant, points, start = {N!r}, {variant!r}, {points!r}, {start!r}
+integ = IntegrationOptions(**{integ!r}) if {integ!r} else None
+out = dict(N=N, states=2 * N, variant=variant)
+def emit():
+    out["rss_peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print("RESULT " + json.dumps(out), flush=True)
+def timed(fn):
+    t = time.perf_counter(); r = fn(); return time.perf_counter() - t, r
+def plans():
+    key = m.fingerprint()
+    ps = [p for k, p in continuation._PROBLEMS.items() if k[0] == key]
+    if not ps or not hasattr(ps[-1], "plan"):
+        return None
+    big = max(ps, key=lambda p: sum(getattr(x, "steps", 0) for x in p.plan))
+    ins = [f.n_instructions() for f in getattr(big, "_kernels", {{}}).values() if hasattr(f, "n_instructions")]
+    out["kernel_instructions"] = max(ins) if ins else None
+    return [str(x) for x in big.plan]
+try:
+    out["build_model_s"], m = timed(lambda: lumped_drillstring.model(N=N, Omega2=start))
+    out["build_problem_s"], _ = timed(lambda: continuation.problem(m, "stick-slip", integ))
+    opts = ContinuationOptions(max_step={max_step!r}, max_points=points)
+    call = lambda: continuation.branch(m, "stick-slip", "Omega2", start, 7.0, options=opts, integration=integ)
+    out["first_branch_s"], b = timed(call)
+    out["warm_branch_s"], b = timed(call)
+    out["points"] = len(b)
+    out["ms_per_point"] = out["warm_branch_s"] / len(b) * 1e3
+    out["newton_per_point"] = float(sum(b.newton_iterations)) / len(b)
+    out["plan"] = plans()
+    emit()
+    out["profile_branch"] = split(call)
+    emit()
+    fcall = lambda: continuation.locate_fold(m, "Omega2", integration=integ)
+    out["first_fold_s"], f = timed(fcall)
+    out["fold_value"], out["fold_points"] = f.value, f.index + 1
+    out["plan_at_fold"] = plans()
+    emit()
+    if out["first_fold_s"] < 30:
+        out["fold_s"], f = timed(fcall)
+        out["fold_ms"] = out["fold_s"] * 1e3
+    emit()
+except Exception as e:
+    out["error"] = type(e).__name__ + ": " + " ".join(str(e).split())[:240]
+    emit()
+"""
+
+#: integration variants: the engine's own choice, and explicit steps throughout (the stiffness
+#: switch moved out of reach: ``resolution`` near its upper limit)
+VARIANTS = {"default": {}, "explicit": {"resolution": 99.0}}
+POINTS = 12                           # points per measured branch (from Omega2 = 3)
+CHILD_TIMEOUT = 240.0                 # s per child (one N, one variant)
+CHILD_MEMORY_MB = float(os.environ.get("CONTIN_BENCH_CHILD_MB", 4096))   # address space per child
+BUDGET = 900.0                        # s for the whole section; later children are skipped
+
+
 def elements(ctx: Context) -> dict[str, Any]:
-    from contin import continuation
-    from contin.models import lumped_drillstring
-    from contin.options import ContinuationOptions
+    """Every (N, variant) in a fresh child process (CONTIN_COMPILE=off, its memory returned, a
+    size the machine cannot do ends as a timeout instead of taking the bench down)."""
     sizes = ELEMENTS_QUICK if ctx.quick else ELEMENTS
-    saved = os.environ.get("CONTIN_COMPILE")
-    os.environ["CONTIN_COMPILE"] = "off"
+    variants = ["default"] if ctx.quick else list(VARIANTS)
     rows = []
-    try:
+    t_start = time.perf_counter()
+    for variant in variants:
         for N in sizes:
-            log(f"scaling: N = {N}")
-            row: dict[str, Any] = {"N": N, "states": 2 * N}
+            row: dict[str, Any] = {"N": N, "states": 2 * N, "variant": variant}
+            if time.perf_counter() - t_start > BUDGET:
+                row["error"] = f"skipped: the section's budget of {BUDGET:.0f} s is spent"
+                rows.append(row)
+                continue
+            if any(r["variant"] == variant and "error" in r and "fold_value" not in r for r in rows):
+                row["error"] = "skipped: a smaller N of this variant did not finish"
+                rows.append(row)
+                continue
+            log(f"scaling: N = {N}, {variant} integration")
+            code = CHILD.format(root=str(ROOT), N=N, variant=variant, points=POINTS, start=START,
+                                integ=VARIANTS[variant], max_step=ELEMENT_MAX_STEP)
+            r = run_child([sys.executable, "-c", code],
+                          {**os.environ, "CONTIN_COMPILE": "off", "OMP_NUM_THREADS": "1",
+                           "OPENBLAS_NUM_THREADS": "1"}, timeout=CHILD_TIMEOUT, limit_mb=CHILD_MEMORY_MB)
+            got = [ln[7:] for ln in r["stdout"].splitlines() if ln.startswith("RESULT ")]
+            if got:
+                row.update(json.loads(got[-1]))
+            row["child_wall_s"] = r["wall_s"]
+            row["child_rss_peak_mb"] = r["rss_peak_mb"]
+            if r["rc"] != 0 and "error" not in row:
+                killed = r["wall_s"] >= CHILD_TIMEOUT
+                row["timed_out"] = killed
+                what = f"timed out after {CHILD_TIMEOUT:.0f} s" if killed else f"child ended with rc {r['rc']}"
+                row["error"] = f"{what} ({'; '.join(k for k in ('points', 'profile_branch', 'fold_value') if k in row) or 'nothing'} done)" \
+                    + (f": {' '.join(r['stderr'].split())[-200:]}" if not killed else "")
+            if "error" in row:
+                log(f"scaling: N = {N} ({variant}): {row['error']}")
             rows.append(row)
-            try:
-                integ = lumped_integration(N)
-                row["integration"] = None if integ is None else repr(integ)
-                row["build_model_s"], m = once(lambda: lumped_drillstring.model(N=N, Omega2=START))
-                row["build_problem_s"], _ = once(lambda: continuation.problem(m, "stick-slip", integ))
-                row["rss_after_build_mb"] = rss_mb().get("rss_mb")
-                opts = ContinuationOptions(max_step=ELEMENT_MAX_STEP)
-                call = lambda: continuation.branch(m, "stick-slip", "Omega2", START, 7.0, options=opts,
-                                                   integration=integ)
-                row["first_branch_s"], b, _ = warm_up(call, True)
-                ts, b = repeat(call, 1 if ctx.quick else 3)
-                folds = b.special_points("fold")
-                row.update({"points": len(b), **timing(ts), "ms_per_point": per_point(ts, len(b)),
-                            "newton_per_point": float(np.sum(b.newton_iterations)) / len(b),
-                            "fold_omega2": folds[0].value if folds else None, "stop_reason": b.stop_reason})
-                fcall = lambda: continuation.locate_fold(m, "Omega2", integration=integ)
-                row["first_fold_s"], f = once(fcall)
-                fts, f = repeat(fcall, 1 if ctx.quick else 3)
-                row.update({"fold_ms": timing(fts)["median_s"] * 1e3, "fold_points": f.index + 1,
-                            "fold_value": f.value})
-                if not ctx.quick:
-                    row["profile_branch"] = split(call)
-                    row["profile_fold"] = split(fcall)
-                row["tracemalloc_peak_mb"] = traced_peak_mb(call)
-                row.update(rss_mb())
-            except Exception as e:  # noqa: BLE001 - a size the engine cannot do is a result
-                row["error"] = f"{type(e).__name__}: {' '.join(str(e).split())[:240]}"
-                log(f"scaling: N = {N} failed: {row['error']}")
-    finally:
-        if saved is None:
-            os.environ.pop("CONTIN_COMPILE", None)
-        else:
-            os.environ["CONTIN_COMPILE"] = saved
-    ok = [r for r in rows if "error" not in r]
     fits = {}
-    for key in ("ms_per_point", "fold_ms", "build_problem_s", "first_branch_s"):
-        fits[key] = fit_exponent([r["N"] for r in ok], [r[key] for r in ok])
-    return {"start": START, "max_step": ELEMENT_MAX_STEP, "CONTIN_COMPILE": "off", "rows": rows,
-            "exponents": fits, "sizes_done": [r["N"] for r in ok], "sizes_failed": [r["N"] for r in rows if "error" in r]}
+    for variant in variants:
+        ok = [r for r in rows if r["variant"] == variant and "ms_per_point" in r]
+        fits[variant] = {key: fit_exponent([r["N"] for r in ok if key in r], [r[key] for r in ok if key in r])
+                         for key in ("ms_per_point", "fold_ms", "build_problem_s", "first_branch_s")}
+    return {"start": START, "max_step": ELEMENT_MAX_STEP, "points": POINTS, "CONTIN_COMPILE": "off",
+            "rows": rows, "exponents": fits, "variants": variants}
 
 
 def run(ctx: Context) -> dict[str, Any]:
@@ -128,13 +169,19 @@ def run(ctx: Context) -> dict[str, Any]:
 
 def targets(r: dict[str, Any]) -> list[dict[str, Any]]:
     el = r.get("elements", {})
-    ex = el.get("exponents", {})
-    failed = el.get("sizes_failed") or []
-    suffix = f" (N = {', '.join(map(str, el.get('sizes_done', [])))}; failed: {failed})" if failed else ""
-    return [target("cost per branch point against N (2N states)" + suffix, ex.get("ms_per_point"), TARGETS["scaling_exponent"],
-                   "power", note="scaling"),
-            target("cost per fold against N" + suffix, ex.get("fold_ms"), TARGETS["scaling_exponent"], "power",
-                   note="scaling")]
+    ex = el.get("exponents", {}).get("default", {})
+    rows = [x for x in el.get("rows", []) if x["variant"] == "default"]
+    done = [x["N"] for x in rows if "ms_per_point" in x]
+    dfold = [x["N"] for x in rows if "fold_ms" in x]
+    return [target(f"cost per branch point against N (N = {', '.join(map(str, done)) or '-'})",
+                   ex.get("ms_per_point"), TARGETS["scaling_exponent"], "power", note="scaling"),
+            target(f"cost per fold against N (N = {', '.join(map(str, dfold)) or '-'})",
+                   ex.get("fold_ms"), TARGETS["scaling_exponent"], "power", note="scaling")]
+
+
+def kernel_size(x: dict[str, Any]) -> str:
+    n = x.get("kernel_instructions")
+    return f" (largest kernel {n:,} instructions)" if n else ""
 
 
 def report(r: dict[str, Any]) -> list[str]:
@@ -155,28 +202,32 @@ def report(r: dict[str, Any]) -> list[str]:
     el = r.get("elements")
     if el:
         L.append("")
-        L.append(f"(scaling) lumped drill-string, N elements (2N states), Omega2 from {el['start']:g} to the fold, "
-                 f"max_step={el['max_step']}, CONTIN_COMPILE=off (virtual machine for every N)")
-        L.append(f"{'N':>3} {'states':>6} {'model':>9} {'problem':>9} {'1st branch':>10} {'points':>6} "
-                 f"{'per point':>10} {'Newton/pt':>9} {'fold':>9} {'fold pts':>8} {'fold Omega2':>12}")
+        L.append(f"(scaling) lumped drill-string, N elements (2N states): {el['points']} branch points from Omega2 = "
+                 f"{el['start']:g} (max_step {el['max_step']}), one fold located from there; one child process per "
+                 f"row, CONTIN_COMPILE=off (virtual machine for every N)")
+        L.append(f"{'N':>3} {'integration':<9} {'model':>8} {'problem':>8} {'1st branch':>10} {'per point':>10} "
+                 f"{'Newton':>6} {'1st fold':>9} {'fold':>9} {'pts':>4} {'fold Omega2':>14} {'RSS':>8}  plan at the fold")
         for x in el["rows"]:
-            if "error" in x:
-                L.append(f"{x['N']:>3} {x['states']:>6}  FAILED: {x['error']}")
+            head = f"{x['N']:>3} {x['variant']:<9}"
+            if "points" not in x:
+                L.append(f"{head}  FAILED: {x.get('error')}")
                 continue
             fv = x.get("fold_value")
-            L.append(f"{x['N']:>3} {x['states']:>6} {fmt_t(x['build_model_s']):>9} {fmt_t(x['build_problem_s']):>9} "
-                     f"{fmt_t(x['first_branch_s']):>10} {x['points']:>6} {fmt_ms(x['ms_per_point']):>10} "
-                     f"{x['newton_per_point']:>9.2f} {fmt_ms(x['fold_ms']):>9} {x['fold_points']:>8} "
-                     f"{'-' if fv is None else f'{fv:.10f}':>12}")
-        ex = el["exponents"]
+            g = lambda k, f=fmt_t: f(x[k]) if x.get(k) is not None else "-"
+            L.append(f"{head} {g('build_model_s'):>8} {g('build_problem_s'):>8} {g('first_branch_s'):>10} "
+                     f"{g('ms_per_point', fmt_ms):>10} {x['newton_per_point']:>6.2f} {g('first_fold_s'):>9} "
+                     f"{g('fold_ms', fmt_ms):>9} {x.get('fold_points', '-'):>4} "
+                     f"{'-' if fv is None else f'{fv:.11f}':>14} {x.get('child_rss_peak_mb', 0):>5.0f} MB  "
+                     f"{','.join(x.get('plan_at_fold') or x.get('plan') or [])}{kernel_size(x)}")
+            if "error" in x:
+                L.append(f"      ({x['error']})")
         fmt_a = lambda a: "-" if a is None else f"{a:.2f}"
-        L.append(f"   fit cost ~ N^a: per branch point a = {fmt_a(ex.get('ms_per_point'))}, per fold "
-                 f"a = {fmt_a(ex.get('fold_ms'))}, problem build a = {fmt_a(ex.get('build_problem_s'))}, "
-                 f"first branch (build + kernels) a = {fmt_a(ex.get('first_branch_s'))}; target a <= 2 "
-                 f"(state dimension squared)")
+        for variant, ex in el["exponents"].items():
+            L.append(f"   {variant}: fit cost ~ N^a: per branch point a = {fmt_a(ex.get('ms_per_point'))}, per fold "
+                     f"a = {fmt_a(ex.get('fold_ms'))}, problem build a = {fmt_a(ex.get('build_problem_s'))}, "
+                     f"first branch (kernels built) a = {fmt_a(ex.get('first_branch_s'))}; target a <= 2")
         for x in el["rows"]:
-            for what in ("profile_branch", "profile_fold"):
-                if what in x:
-                    L.append(f"   N={x['N']:<2} {what[8:]:<6} {fmt_t(x[what]['total_s']):>9} under cProfile: "
-                             f"{split_text(x[what])}")
+            if "profile_branch" in x:
+                L.append(f"   N={x['N']:<2} {x['variant']:<9} warm branch {fmt_t(x['profile_branch']['total_s']):>9} "
+                         f"under cProfile: {split_text(x['profile_branch'])}")
     return L

@@ -26,15 +26,21 @@ OMEGA2_FOLD_PENDULUM = 5.226288804945475
 
 
 def integration(N: int) -> IntegrationOptions | None:
-    """Integration options the engine needs for the chain's fast internal modes.
+    """Integration options for the chain (N >= 2): explicit steps throughout.
 
-    The engine before the model-language change chose macro steps from a bound that counts
-    the Jacobian's Frobenius norm (``resolution``, ``max_steps`` 48): for N = 2 that
-    refuses the slip arc, so more steps are allowed there.  An engine whose options have no
-    ``resolution`` field chooses its steps itself: the defaults are used."""
-    names = {f.name for f in dataclasses.fields(IntegrationOptions)}
-    if N == 1 or "resolution" not in names:
+    The engine counts a segment as stiff where ``(T/steps) * |f_x|_F`` exceeds
+    ``resolution`` (default 2).  The Frobenius norm of the chain's Jacobian (14.6 for N = 2)
+    is three times its largest eigenvalue (4.6) -- the chain is not stiff -- yet the default
+    switches both segments to the semi-implicit scheme: the same answer (to 1e-12 here) at
+    four times the time and 1.3 GB instead of 0.23 GB.  The explicit scheme keeps this test
+    at a few seconds; the error-estimate step planning is the engine's either way.  (The
+    engine before the model language had no error-estimate planning and capped the steps
+    at 48: it needed ``steps=24, resolution=50, max_steps=400``.)"""
+    if N == 1:
         return None
+    names = {f.name for f in dataclasses.fields(IntegrationOptions)}
+    if "tolerance" in names:
+        return IntegrationOptions(resolution=99.0)
     return IntegrationOptions(steps=24, resolution=50.0, max_steps=400)
 
 
