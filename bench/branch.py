@@ -9,7 +9,7 @@ import numpy as np
 
 from bench.baseline import Pendulum
 from bench.common import (BRANCH_MAX_STEP, BRANCH_RANGE, TARGETS, Context, Table, fmt_e, fmt_ms,
-                          fmt_t, fmt_x, once, per_point, repeat, rss_mb, status, target, timing,
+                          fmt_t, fmt_x, once, per_point, repeat, rss_mb, target, timing,
                           traced_peak_mb, warm_up)
 
 NAME = "branch"
