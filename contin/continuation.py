@@ -26,6 +26,7 @@ from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
 from .problems.base import CHUNK
+from .problems.segments import doubling_error
 from .summary import hermite_extrema
 from .system import System
 
@@ -33,6 +34,8 @@ _KINDS = {FixedPointObject: FixedPoint, CycleObject: Cycle, GrazingObject: Grazi
 #: One computation at a time per process: the problems' compiled functions evaluate into
 #: shared buffers (threads calling the front door are serialised, not corrupted)
 _LOCK = threading.RLock()
+#: The lock, for callers that evaluate problems directly (e.g. :mod:`contin.refine`).
+LOCK = _LOCK
 #: values tried between start and stop when the object exists at neither
 SCAN = 8
 _PROBLEMS: dict[tuple, Problem] = {}
@@ -110,7 +113,14 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
     ``IntegrationOptions.max_steps``.
     """
     opts = prob.opts
-    err = prob.errors(X)
+    err = np.array(prob.errors(X), float)
+    for i, pl in enumerate(prob.plan):
+        if pl.scheme == STIFF and err[i] <= opts.tolerance:
+            # the tableau's estimate may be optimistic for stiff segments: step doubling
+            j = prob.segment_time_index[i]
+            x0 = u[j - len(prob.model.state_names): j]
+            err[i] = max(err[i], doubling_error(prob._built, prob.segment_modes[i], opts, pl,
+                                                x0, u[j], p))
     if np.all(err <= opts.tolerance):
         return None
     z = prob.stiffness(u, p)
