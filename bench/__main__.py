@@ -70,10 +70,16 @@ def prime(quick: bool) -> dict[str, Any]:
 
 
 def sweep_module():
-    """``bench/sweep.py`` (another helper's), when it exists."""
+    """``bench/sweep.py`` when it exists and has ``run()`` returning rows.  A sweep module
+    without ``run()`` is a program of its own (``make bench`` runs ``python -m bench.sweep``
+    after this one): it is left to that."""
     if importlib.util.find_spec("bench.sweep") is None:
         return None
-    return importlib.import_module("bench.sweep")
+    mod = importlib.import_module("bench.sweep")
+    if not callable(getattr(mod, "run", None)):
+        log("bench/sweep.py has no run(): not included here (make bench runs `python -m bench.sweep`)")
+        return None
+    return mod
 
 
 def run_sweep(mod, ctx: Context) -> dict[str, Any]:

@@ -120,7 +120,7 @@ def elements(ctx: Context) -> dict[str, Any]:
     """Every (N, variant) in a fresh child process (CONTIN_COMPILE=off, its memory returned, a
     size the machine cannot do ends as a timeout instead of taking the bench down)."""
     sizes = ELEMENTS_QUICK if ctx.quick else ELEMENTS
-    variants = ["default"] if ctx.quick else list(VARIANTS)
+    variants = ["explicit"] if ctx.quick else list(VARIANTS)   # quick: the affordable one
     rows = []
     t_start = time.perf_counter()
     for variant in variants:
@@ -169,14 +169,17 @@ def run(ctx: Context) -> dict[str, Any]:
 
 def targets(r: dict[str, Any]) -> list[dict[str, Any]]:
     el = r.get("elements", {})
-    ex = el.get("exponents", {}).get("default", {})
-    rows = [x for x in el.get("rows", []) if x["variant"] == "default"]
-    done = [x["N"] for x in rows if "ms_per_point" in x]
-    dfold = [x["N"] for x in rows if "fold_ms" in x]
-    return [target(f"cost per branch point against N (N = {', '.join(map(str, done)) or '-'})",
-                   ex.get("ms_per_point"), TARGETS["scaling_exponent"], "power", note="scaling"),
-            target(f"cost per fold against N (N = {', '.join(map(str, dfold)) or '-'})",
-                   ex.get("fold_ms"), TARGETS["scaling_exponent"], "power", note="scaling")]
+    out = []
+    for variant in el.get("variants", []):
+        ex = el["exponents"].get(variant, {})
+        rows = [x for x in el.get("rows", []) if x["variant"] == variant]
+        done = [x["N"] for x in rows if "ms_per_point" in x]
+        dfold = [x["N"] for x in rows if "fold_ms" in x]
+        out += [target(f"cost per branch point against N, {variant} ({', '.join(map(str, done)) or '-'})",
+                       ex.get("ms_per_point"), TARGETS["scaling_exponent"], "power", note="scaling"),
+                target(f"cost per fold against N, {variant} ({', '.join(map(str, dfold)) or '-'})",
+                       ex.get("fold_ms"), TARGETS["scaling_exponent"], "power", note="scaling")]
+    return out
 
 
 def kernel_size(x: dict[str, Any]) -> str:
