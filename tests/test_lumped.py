@@ -26,22 +26,10 @@ OMEGA2_FOLD_PENDULUM = 5.226288804945475
 
 
 def integration(N: int) -> IntegrationOptions | None:
-    """Integration options for the chain (N >= 2): explicit steps throughout.
-
-    The engine counts a segment as stiff where ``(T/steps) * |f_x|_F`` exceeds
-    ``resolution`` (default 2).  The Frobenius norm of the chain's Jacobian (14.6 for N = 2)
-    is three times its largest eigenvalue (4.6) -- the chain is not stiff -- yet the default
-    switches both segments to the semi-implicit scheme: the same answer (to 1e-12 here) at
-    four times the time and 1.3 GB instead of 0.23 GB.  The explicit scheme keeps this test
-    at a few seconds; the error-estimate step planning is the engine's either way.  (The
-    engine before the model language had no error-estimate planning and capped the steps
-    at 48: it needed ``steps=24, resolution=50, max_steps=400``.)"""
-    if N == 1:
-        return None
-    names = {f.name for f in dataclasses.fields(IntegrationOptions)}
-    if "tolerance" in names:
-        return IntegrationOptions(resolution=99.0)
-    return IntegrationOptions(steps=24, resolution=50.0, max_steps=400)
+    """The engine's defaults for every N: the chain is not stiff (its Jacobian's largest
+    decay rate is small against its rotation), so every segment is planned explicit, its
+    steps from the error estimate."""
+    return None
 
 
 # ---------------------------------------------------------------- independent simulator
