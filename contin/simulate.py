@@ -12,8 +12,6 @@ from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
 
 from .compiled import Evaluator
 from .errors import NoSolution
@@ -89,6 +87,9 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
     is coming to rest at an equilibrium).  Returns the segment; ``ended_on`` is the
     surface crossed, None when ``t_max`` (s) passed without a crossing.
     """
+    from scipy.integrate import solve_ivp       # scipy only where a simulation runs
+    from scipy.optimize import brentq
+
     fx = _fns(model, mode)
     pv = model.pvec(values)
     x0 = np.asarray(x0, float)
