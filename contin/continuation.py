@@ -361,8 +361,12 @@ def branch(model: HybridModel, obj: str, param: str, start: float | None = None,
 def _branch(model: HybridModel, obj: str, param: str, start: float | None = None,
             stop: float | None = None, options: ContinuationOptions | None = None,
             integration: IntegrationOptions | None = None,
-            until: str | None = None, strict_ends: bool = True) -> Branch:
+            until: str | None = None, strict_ends: bool = True,
+            starts: dict | None = None) -> Branch:
     """Follow object ``obj`` in parameter ``param`` from ``start`` towards ``stop``.
+
+    ``starts`` (optional) keeps the solution found at ``start`` for another call from the
+    same start (``locate`` traces both ways from one solution).
 
     The other parameters keep the model's base values.  Where the object
     does not exist at ``start`` the branch is sought from ``stop`` instead
@@ -403,7 +407,12 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
     for k, (seed, towards) in enumerate(seeds):
         try:
             values = model.validate({param: seed})
-            system, y0 = _start(prob, values, [param], options, spans={param: hi - lo})
+            if k == 0 and starts is not None and seed in starts:
+                system, y0 = starts[seed]
+            else:
+                system, y0 = _start(prob, values, [param], options, spans={param: hi - lo})
+                if k == 0 and starts is not None:
+                    starts[seed] = (system, y0)
         except (NoSolution, ParameterError) as e:
             first = first or (e if isinstance(e, NoSolution) else None)
             continue
@@ -526,15 +535,29 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
                 <= hi + 1e-12 * max(1, abs(hi))]
 
     upwards: SpecialPoint | None = None       # met upwards from a base where the object exists
+    starts: dict = {}                         # the solution at the base, for both directions
     for stop in (hi, lo):
         if upwards is not None and stop < start:
             # downwards only as far, for one nearer the base
             stop = max(lo, start - abs(upwards.value - start))
         if stop == start:
             continue
+        if upwards is not None and start in starts:
+            # a look downwards from the same solution: the branch is made only if the
+            # trace meets such a point (point data is most of a short branch's cost)
+            system, y0 = starts[start]
+            final, tr = _run(system, y0, -1.0, [(stop, start)], options or ContinuationOptions())
+            if _was_interrupted(tr):
+                raise KeyboardInterrupt(tr.stop_reason)
+            if not any(e.label == label if label else _is_default_label(e.label, e.kind)
+                       for e in tr.events):
+                continue
+            b = _make_branch(final, tr)
+            found.extend(wanted(b)[:1])
+            continue
         try:
             b = _branch(model, obj, param, start, stop, options, integration,
-                        until=label or _DEFAULT_UNTIL, strict_ends=strict)
+                        until=label or _DEFAULT_UNTIL, strict_ends=strict, starts=starts)
         except NoSolution as e:
             reasons.append(str(e))
             continue
