@@ -73,6 +73,7 @@ class SpecialPoint:
     monitor: str = ""
     u: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     side: int = 0
+    data: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
     def value(self) -> float:
@@ -250,8 +251,18 @@ class Branch:
         if len(self) > 1 and i in (0, len(self) - 1):      # an end: the object lies inwards
             j = 1 if i == 0 else i - 1
             side = int(np.sign(self.P[j, k] - self.P[i, k]))
+        data = {}
+        prob = self._problem
+        if prob is not None and monitor and hasattr(prob, "special_data"):
+            # facts about the point from its problem (e.g. a Hopf point's Lyapunov
+            # coefficient); a "label" entry renames it (a neutral saddle is no Hopf point)
+            data = prob.special_data(monitor, self.U[i], prob.model.pvec(self.parameters_at(i)),
+                                     self.free)
+            label = data.pop("label", label)
+            message = data.pop("message", message)
+            self.labels[i] = label
         return SpecialPoint(label, kind, i, self.parameters_at(i), self.point_summary(i), message,
-                            self.object, list(self.free), monitor, self.U[i].copy(), side)
+                            self.object, list(self.free), monitor, self.U[i].copy(), side, data)
 
     def parameters_at(self, i: int) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.parameter_names, self.P[i])}

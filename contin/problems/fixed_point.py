@@ -1,17 +1,32 @@
 """Equilibrium of one mode: ``f(x, p) = 0``.
 
-Monitor: ``det(f_x)``, whose sign change is a smooth fold (limit point) of
-the equilibrium branch.  Stability: eigenvalues of ``f_x``.
+Monitors, one per detector of :mod:`contin.bifurcations` (non-terminal, kind "smooth"):
+
+* ``det``: ``det(f_x)``, whose sign change is a smooth fold (limit point) of the
+  equilibrium branch (label ``"fold"``);
+* ``hopf`` (two or more states): ``det(2 f_x (.) I) = prod_{i<j}(lambda_i + lambda_j)``,
+  whose sign change is a Hopf point or a neutral saddle (label ``"hopf"``; the located
+  point is classified by :meth:`FixedPoint.special_data`, which relabels neutral saddles
+  and gives a Hopf point's frequency and first Lyapunov coefficient).
+
+Stability: eigenvalues of ``f_x``.
 """
 from __future__ import annotations
 
-from typing import Mapping
+import math
+from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
 
+from ..bifurcations import detectors_for, hopf
+from ..errors import ConvergenceError
 from ..model import FixedPointObject
 from .base import Expressions, Monitor, Problem
+
+
+#: a zero of det f_x where |w^T f_p| / |f_p| is below this is a branch point, not a fold
+BRANCH_POINT = 1e-6
 
 
 class FixedPoint(Problem):
@@ -28,9 +43,12 @@ class FixedPoint(Problem):
         F = f(x, m.psym)
         Fx = ca.jacobian(F, x)
         self.unknown_names = list(m.state_names)
-        self.monitors = [Monitor("det", "fold", False, "smooth",
-                                 "smooth fold of the fixed point (det f_x = 0)")]
-        ex = Expressions(F=F, M=ca.det(Fx), orbit=[x], orbit_time=[ca.SX(0)],
+        detectors = [d for d in detectors_for(self.kind)
+                     if not (d.label == "hopf" and len(m.state_names) < 2)]
+        self.detectors = {d.monitor: d for d in detectors}
+        self.monitors = [Monitor(d.monitor, d.label, False, "smooth", d.message) for d in detectors]
+        M = ca.vertcat(*[d.expression(Fx) for d in detectors])
+        ex = Expressions(F=F, M=M, orbit=[x], orbit_time=[ca.SX(0)],
                          orbit_modes=[obj.mode], stability=Fx)
         return x, ex
 
@@ -42,3 +60,47 @@ class FixedPoint(Problem):
         ev = np.take_along_axis(ev, np.lexsort((ev.imag, ev.real), axis=-1), axis=1)
         return np.all(ev.real < 0, axis=1), ev
 
+    def special_data(self, monitor: str, u: np.ndarray, p: np.ndarray,
+                     free: Sequence[str] = ()) -> dict:
+        """Facts about a located zero of ``monitor`` at unknowns ``u`` and parameters ``p``
+        (the model's order): a ``"label"`` entry renames the point (a neutral saddle is
+        not a Hopf point), ``"message"`` replaces its message.
+
+        Hopf point: ``frequency``, ``period``, ``lyapunov`` (first Lyapunov coefficient,
+        ``<q, q> = 1``), ``criticality`` and, with ``free``, ``alpha1`` (the crossing speed
+        ``Re d lambda / d free[0]``).  Fold: the smallest singular value of ``f_x`` and
+        ``transversality`` ``|w^T f_p| / |f_p|`` (near 0: a branch point, not a fold).
+        """
+        det_ = self.detectors.get(monitor)
+        if det_ is None:
+            return {}
+        u = np.asarray(u, float)
+        p = np.asarray(p, float)
+        f = self.model.vector_field(self.decl.mode)
+        x, ps = ca.SX.sym("x", u.size), ca.SX.sym("p", p.size)
+        F = f(x, ps)
+        fx = np.array(ca.Function("fx", [x, ps], [ca.jacobian(F, x)])(u, p))
+        param = self.model.index(free[0]) if free else None
+        if det_.label == "fold":
+            fp = None
+            if param is not None:
+                fp = np.array(ca.Function("fp", [x, ps], [ca.jacobian(F, ps)])(u, p))[:, param]
+            out = det_.classify(fx, fp=fp)
+            if out.get("transversality", 1.0) < BRANCH_POINT:
+                out.update(label="branch-point", message="branch point of the fixed point "
+                           "(det f_x = 0 with f_p in the range of f_x: no fold)")
+            return out
+        out = det_.classify(fx)
+        if out.get("label") != "hopf":
+            return out
+        try:
+            nf = hopf.normal_form(f, u, p, param=param)
+        except ConvergenceError as e:
+            out["message"] = f"{det_.message}; no Lyapunov coefficient ({e})"
+            return out
+        out.update({"lyapunov": nf.l1, "criticality": nf.criticality})
+        if param is not None and math.isfinite(nf.alpha1):
+            out["alpha1"] = nf.alpha1
+        out["message"] = (f"Hopf point ({nf.criticality}, first Lyapunov coefficient "
+                          f"{nf.l1:.6g}, period {nf.period:.6g})")
+        return out
