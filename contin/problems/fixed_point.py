@@ -70,9 +70,12 @@ class FixedPoint(Problem):
         ``<q, q> = 1``), ``criticality`` and, with ``free``, ``alpha1`` (the crossing speed
         ``Re d lambda / d free[0]``).  Fold: the smallest singular value of ``f_x`` and
         ``transversality`` ``|w^T f_p| / |f_p|`` (near 0: a branch point, not a fold).
+        Nothing on curves of two or more free parameters.
         """
         det_ = self.detectors.get(monitor)
-        if det_ is None:
+        if det_ is None or len(free) > 1:
+            # on a curve in two parameters the other monitors' zeros are codimension-2
+            # points (e.g. Bogdanov-Takens on a Hopf curve): see bifurcations.codim2
             return {}
         u = np.asarray(u, float)
         p = np.asarray(p, float)
