@@ -138,13 +138,10 @@ def pendulum(convention: str = "physical", **values: float) -> HybridModel:
         m.add_section("section", w - Om, +1)
 
         def on_section(v: Mapping[str, float]) -> np.ndarray:
-            # the large oscillation crosses w = Omega2 upwards near the twist that the
-            # static friction holds (the release twist of the Coulomb model)
-            hi = v["Tbs"] if convention == "physical" else v["Tbd"]
-            twist = _twist(hi, v["k1"], v["k2"])
-            if convention == "printed":
-                twist = _twist(v["Tbs"] + v["Tbd"] - hi, v["k1"], v["k2"])
-            return np.array([twist, v["Omega2"]])
+            # the large oscillation crosses w = Omega2 upwards near the twist of the Coulomb
+            # model's release point: T = Tbs (physical: the static torque; printed: its
+            # mirror image Tbs + Tbd - Tbd)
+            return np.array([_twist(v["Tbs"], v["k1"], v["k2"]), v["Omega2"]])
 
         m.add_object(CycleObject("oscillation", segments=[("slip", "section")], guess=on_section))
     return m.with_values(**values)

@@ -233,3 +233,18 @@ def monodromy(rhs, jac, x0: np.ndarray, T: float, rtol: float = 1e-12) -> np.nda
     sol = solve_ivp(var, (0, T), np.concatenate([x0, np.eye(n).ravel()]), method="DOP853",
                     rtol=rtol, atol=1e-13)
     return sol.y[n:, -1].reshape(n, n)
+
+
+def bautin_family() -> HybridModel:
+    """``r' = mu r + beta r^3 - r^5``, ``theta' = 1`` in Cartesian coordinates: the Hopf curve
+    is ``mu = 0`` for every ``beta``, with ``l1 = 2 beta`` (``<q, q> = 1``); the Bautin point
+    is ``mu = beta = 0``."""
+    m = HybridModel("bautin-family", ["x", "y"], [Parameter("mu", -0.5, "", -10, 10),
+                                                  Parameter("beta", -1.0, "", -10, 10)])
+    x, y = m.x[0], m.x[1]
+    mu, beta = m.p["mu"], m.p["beta"]
+    r2 = x ** 2 + y ** 2
+    g = beta * r2 - r2 ** 2
+    m.add_mode("flow", [mu * x - y + g * x, x + mu * y + g * y])
+    m.add_object(FixedPointObject("origin", "flow", lambda v: np.zeros(2)))
+    return m

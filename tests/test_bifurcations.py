@@ -408,3 +408,17 @@ def test_every_detector_declares_its_defining_system():
         d = detector(label)
         assert d.label == label and d.monitor and d.defining_system.equation
     assert [detector("fold").defining_system.wired, detector("hopf").defining_system.wired] == [True, True]
+
+
+def test_bautin_point_bracketed_on_the_hopf_curve():
+    """On the Hopf curve mu = 0 of r' = mu r + beta r^3 - r^5, l1 = 2 beta: the sign change
+    brackets beta = 0."""
+    from contin.bifurcations.codim2 import bautin
+    m = bm.bautin_family()
+    b = continuation.branch(m, "origin", "mu", -0.5, 0.5)
+    curve = continuation.fold_curve(m, _special(b, "hopf"), "beta", bounds=(-1.0, 1.0))
+    beta = curve.values("beta")
+    assert np.max(np.abs(curve.values("mu"))) < TOL
+    assert bautin.lyapunov_along(curve, m, "flow") == pytest.approx(2 * beta, abs=1e-12)
+    (i, j), = bautin.brackets(curve, m, "flow")
+    assert beta[i] * beta[j] < 0 or 0 in (beta[i], beta[j])

@@ -10,8 +10,8 @@ curve of          monitor         codim-2 point           wired
 ================  ==============  ======================  =========================
 hopf              det (fold)      bogdanov-takens         yes (monitor active)
 fold              hopf            bogdanov-takens         yes (monitor active)
-hopf              l1              bautin (generalised     no: l1 is evaluated at
-                                  Hopf)                   points, not a monitor
+hopf              l1              bautin (generalised     bracketed: l1 at the
+                                  Hopf)                   curve's points (bautin.py)
 fold              a (quadratic)   cusp                    no
 cycle-fold        period-doubling fold-flip               no (cycle monitors)
 period-doubling   cycle-fold      fold-flip               no
@@ -33,7 +33,6 @@ CODIM2 = {
     ("fold", "hopf"): "bogdanov-takens",
     ("cycle-fold", "period-doubling"): "fold-flip",
     ("period-doubling", "cycle-fold"): "fold-flip",
-    ("hopf", "bautin"): "bautin",
 }
 
 
