@@ -422,3 +422,18 @@ def test_bautin_point_bracketed_on_the_hopf_curve():
     assert bautin.lyapunov_along(curve, m, "flow") == pytest.approx(2 * beta, abs=1e-12)
     (i, j), = bautin.brackets(curve, m, "flow")
     assert beta[i] * beta[j] < 0 or 0 in (beta[i], beta[j])
+
+
+def test_special_data_of_a_located_period_doubling(rossler_pd):
+    """What the cycle problem will report at a located flip: the multiplier -1 and its
+    eigenvector (an eigenvector of the scipy monodromy for -1)."""
+    from contin.bifurcations import monitors, special_data
+    x0, T, D, Phi = bm.rossler_cycle_point(rossler_pd)
+    f0 = np.array(bm._rossler_rhs(rossler_pd)(0.0, x0))
+    data = special_data("period-doubling", Phi, f0)
+    v = data["eigenvector"]
+    assert data["multiplier"].real == pytest.approx(-1.0, abs=1e-7)
+    assert np.linalg.norm(Phi @ v + v) < 1e-6 and data["signature_repeats"] == 2
+    S, f = ca.SX.sym("M", 3, 3), ca.SX.sym("f", 3)
+    assert [d.label for d, _ in monitors("cycle", S, f)] == ["cycle-fold", "period-doubling", "torus"]
+    assert [d.label for d, _ in monitors("cycle", S[:2, :2], f[:2])] == ["cycle-fold", "period-doubling"]

@@ -51,7 +51,8 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["DefiningSystem", "Detector", "PointData", "bialternate", "compound2", "deflate",
-           "det", "nontrivial_multipliers", "detectors_for", "detector"]
+           "det", "nontrivial_multipliers", "detectors_for", "detector", "monitors",
+           "special_data"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,6 +95,7 @@ class Detector(Protocol):
     monitor: str
     message: str
     object_kind: str
+    min_states: int
     defining_system: DefiningSystem
 
     def expression(self, matrix: ca.SX, flow: ca.SX | None = None) -> ca.SX: ...
@@ -224,16 +226,42 @@ def _real_product(z: np.ndarray) -> float:
     return float(np.real(np.prod(z))) if len(z) else 1.0
 
 
-def detectors_for(object_kind: str) -> list:
-    """The detectors of an object kind (``"fixed-point"`` or ``"cycle"``), in monitor order."""
+def detectors_for(object_kind: str, n_states: int | None = None) -> list:
+    """The detectors of an object kind (``"fixed-point"`` or ``"cycle"``), in monitor order;
+    with ``n_states``, only those that can occur in that dimension (a Hopf point needs two
+    states, a torus bifurcation two non-trivial multipliers)."""
     from . import cycle_fold, fold, hopf, period_doubling, torus
     table = {"fixed-point": [fold.DETECTOR, hopf.DETECTOR],
              "cycle": [cycle_fold.DETECTOR, period_doubling.DETECTOR, torus.DETECTOR]}
     try:
-        return table[object_kind]
+        out = table[object_kind]
     except KeyError:
         raise ValueError(f"no detectors for object kind {object_kind!r}; "
                          f"known: {', '.join(table)}") from None
+    return [d for d in out if n_states is None or n_states >= d.min_states]
+
+
+def monitors(object_kind: str, matrix: ca.SX, flow: ca.SX | None = None) -> list[tuple]:
+    """``(detector, expression)`` for every detector that applies to ``matrix`` (``f_x``
+    or the monodromy, ``n x n``): what a problem appends to its monitors, with
+    ``Monitor(d.monitor, d.label, False, "smooth", d.message)``."""
+    n = matrix.shape[0]
+    return [(d, d.expression(matrix, flow)) for d in detectors_for(object_kind, n)]
+
+
+def special_data(monitor: str, matrix: np.ndarray, flow: np.ndarray | None = None) -> dict:
+    """Classification of a located zero of a detector's ``monitor`` from the point's
+    matrix (and flow direction for cycles): the detector's ``classify`` plus, where a
+    branch emanates, its ``switching_data``; empty for other monitors."""
+    for kind in ("fixed-point", "cycle"):
+        for d in detectors_for(kind):
+            if d.monitor == monitor:
+                out = d.classify(matrix, flow)
+                switch = getattr(d, "switching_data", None)
+                if switch is not None and kind == "cycle" and flow is not None:
+                    out.update({k: v for k, v in switch(matrix, flow).items() if k not in out})
+                return out
+    return {}
 
 
 def detector(label: str):
@@ -252,6 +280,7 @@ class CycleDetector:
 
     label = monitor = message = ""
     object_kind = "cycle"
+    min_states = 2
     defining_system: DefiningSystem
 
     def _matrix(self, B):                       # pragma: no cover - abstract

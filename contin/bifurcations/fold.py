@@ -30,6 +30,7 @@ class FoldDetector:
     monitor = "det"
     message = "smooth fold of the fixed point (det f_x = 0)"
     object_kind = "fixed-point"
+    min_states = 1
     defining_system = DefiningSystem(
         equation="f(x, p) = 0,  det f_x(x, p) = 0",
         monitor="det",

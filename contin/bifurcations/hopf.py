@@ -105,6 +105,7 @@ class HopfDetector:
     monitor = "hopf"
     message = "Hopf point of the fixed point (a complex pair of f_x crosses the imaginary axis)"
     object_kind = "fixed-point"
+    min_states = 2
     defining_system = DefiningSystem(
         equation="f(x, p) = 0,  det(2 f_x (.) I) = prod_{i<j}(lambda_i + lambda_j) = 0",
         monitor="hopf",

@@ -33,6 +33,7 @@ class TorusDetector(CycleDetector):
     label = "torus"
     monitor = "torus"
     message = "Neimark-Sacker (torus) bifurcation (a complex pair of multipliers crosses |mu| = 1)"
+    min_states = 3
     defining_system = DefiningSystem(
         equation="cycle residual = 0,  det(C2(Q^T M Q) - I) = 0",
         monitor="torus",

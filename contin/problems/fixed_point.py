@@ -19,7 +19,7 @@ from typing import Mapping, Sequence
 import casadi as ca
 import numpy as np
 
-from ..bifurcations import detectors_for, hopf
+from ..bifurcations import hopf, monitors
 from ..errors import ConvergenceError
 from ..model import FixedPointObject
 from .base import Expressions, Monitor, Problem
@@ -43,11 +43,10 @@ class FixedPoint(Problem):
         F = f(x, m.psym)
         Fx = ca.jacobian(F, x)
         self.unknown_names = list(m.state_names)
-        detectors = [d for d in detectors_for(self.kind)
-                     if not (d.label == "hopf" and len(m.state_names) < 2)]
-        self.detectors = {d.monitor: d for d in detectors}
-        self.monitors = [Monitor(d.monitor, d.label, False, "smooth", d.message) for d in detectors]
-        M = ca.vertcat(*[d.expression(Fx) for d in detectors])
+        found = monitors(self.kind, Fx)
+        self.detectors = {d.monitor: d for d, _ in found}
+        self.monitors = [Monitor(d.monitor, d.label, False, "smooth", d.message) for d, _ in found]
+        M = ca.vertcat(*[e for _, e in found])
         ex = Expressions(F=F, M=M, orbit=[x], orbit_time=[ca.SX(0)],
                          orbit_modes=[obj.mode], stability=Fx)
         return x, ex
