@@ -36,6 +36,7 @@ through the table speed, ``direction=+1``) back to it.
 """
 from __future__ import annotations
 
+import math
 from typing import Mapping
 
 import casadi as ca
@@ -138,10 +139,18 @@ def pendulum(convention: str = "physical", **values: float) -> HybridModel:
         m.add_section("section", w - Om, +1)
 
         def on_section(v: Mapping[str, float]) -> np.ndarray:
-            # the large oscillation crosses w = Omega2 upwards near the twist of the Coulomb
-            # model's release point: T = Tbs (physical: the static torque; printed: its
-            # mirror image Tbs + Tbd - Tbd)
-            return np.array([_twist(v["Tbs"], v["k1"], v["k2"]), v["Omega2"]])
+            # the large (stick-slip-like) oscillation crosses w = Omega2 upwards at its
+            # twist extremum.  Estimate from the Coulomb model, linear spring, no damping
+            # of the oscillation: after release (T = static torque, w = 0) the twist
+            # oscillates about psi* = (dynamic + c1 Omega2)/k1 with frequency
+            # nu = sqrt(k1/J1), so at w = Omega2 it is psi* + sqrt(A^2 + (Omega2/nu)^2),
+            # A = (static - dynamic - c1 Omega2)/k1 (physical; printed: the mirror image)
+            om, k1 = v["Omega2"], v["k1"]
+            static, dynamic = (v["Tbs"], v["Tbd"]) if convention == "physical" else (v["Tbd"], v["Tbs"])
+            reach = math.hypot((static - dynamic - v["c1"] * om) / k1, om / math.sqrt(k1 / v["J1"]))
+            if convention == "physical":
+                return np.array([(dynamic + v["c1"] * om) / k1 + reach, om])
+            return np.array([(static - v["c1"] * om) / k1 - reach, om])
 
         m.add_object(CycleObject("oscillation", segments=[("slip", "section")], guess=on_section))
     return m.with_values(**values)
