@@ -248,3 +248,64 @@ def bautin_family() -> HybridModel:
     m.add_mode("flow", [mu * x - y + g * x, x + mu * y + g * y])
     m.add_object(FixedPointObject("origin", "flow", lambda v: np.zeros(2)))
     return m
+
+
+def smooth_drillstring_map(v: dict, psi: float, rtol: float = 1e-12) -> tuple[float, float]:
+    """Poincare map of the smooth drill-string (physical convention) on the section
+    ``w = Omega2`` crossed upwards, ``psi -> P(psi)``, and ``P'(psi)`` (the non-trivial
+    multiplier): scipy DOP853 (for eps ~ 0.5, not stiff) on the state and variational
+    equations, its own event location,
+    the fundamental matrix projected along the flow onto the section.  The friction law is
+    written out here, independently of the model file."""
+    om, J1, c1, k1, k2 = v["Omega2"], v["J1"], v["c1"], v["k1"], v["k2"]
+    hi, lo, vs, eps = v["Tbs"], v["Tbd"], v["vs"], v["eps"]
+
+    def field(s):
+        w = s[1]
+        r = math.sqrt(w * w + eps * eps)
+        E = math.exp(-r / vs)
+        th = math.tanh(w / eps)
+        tb = (lo + (hi - lo) * E) * th
+        dtb = -(hi - lo) * E * (w / r) / vs * th + (lo + (hi - lo) * E) * (1 - th * th) / eps
+        f = np.array([om - w, (k1 * s[0] + k2 * s[0] ** 3 - c1 * w - tb) / J1])
+        A = np.array([[0.0, -1.0], [(k1 + 3 * k2 * s[0] ** 2) / J1, -(c1 + dtb) / J1]])
+        return f, A
+
+    def var(t, s):
+        f, A = field(s[:2])
+        return np.concatenate([f, (A @ s[2:].reshape(2, 2)).ravel()])
+
+    ev = lambda t, s: s[1] - om
+    ev.direction, ev.terminal = 1, True
+    s0 = np.concatenate([[psi, om], np.eye(2).ravel()])
+    # leave the section first (a quarter of the linear period), then stop on it
+    away = solve_ivp(var, (0, 0.25 * 2 * math.pi * math.sqrt(J1 / k1)), s0, method="DOP853",
+                     rtol=rtol, atol=1e-13)
+    sol = solve_ivp(var, (away.t[-1], 200.0), away.y[:, -1], method="DOP853", rtol=rtol,
+                    atol=1e-13, events=ev)
+    if not sol.t_events[0].size:
+        raise RuntimeError("no return to the section")
+    sT = sol.y_events[0][0]
+    f, _ = field(sT[:2])
+    proj = np.eye(2) - np.outer(f, [0.0, 1.0]) / f[1]
+    return float(sT[0]), float((proj @ sT[2:].reshape(2, 2))[0, 0])
+
+
+def smooth_drillstring_cycle_fold(v: dict, psi: float, omega: float) -> tuple[float, float]:
+    """``(Omega2, psi)`` of the fold of cycles: Newton's method on ``P(psi) - psi = 0``,
+    ``P'(psi) - 1 = 0`` (a double fixed point of the Poincare map) from ``(psi, omega)``,
+    with a central-difference Jacobian of the scipy map."""
+    z = np.array([psi, omega])
+
+    def G(z):
+        P, dP = smooth_drillstring_map({**v, "Omega2": z[1]}, z[0])
+        return np.array([P - z[0], dP - 1.0])
+
+    for _ in range(15):
+        g = G(z)
+        J = np.column_stack([(G(z + e) - G(z - e)) / (2 * e.sum()) for e in np.diag([1e-5, 1e-5])])
+        step = np.linalg.solve(J, -g)
+        z = z + step
+        if np.max(np.abs(step)) < 1e-10:
+            return float(z[1]), float(z[0])
+    raise RuntimeError("no fold of cycles found")

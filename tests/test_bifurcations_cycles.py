@@ -107,3 +107,16 @@ def test_smooth_drillstring_oscillation_against_simulation(conv):
     assert sol.t_events[0][0] == pytest.approx(T, rel=1e-8)
     assert np.allclose(sol.y_events[0][0], x0, rtol=1e-7, atol=1e-8)
     assert T == pytest.approx(5.61913403, rel=1e-7)       # the same for both conventions
+
+
+def test_smooth_drillstring_fold_of_cycles_against_simulation(with_detectors):
+    """eps = 0.5, vs = 1: the large oscillation folds with the unstable cycle born at the
+    subcritical Hopf point.  Reference: a double fixed point of the scipy Poincare map
+    (P(psi) = psi, P'(psi) = 1) by Newton's method."""
+    m = drillstring_smooth.pendulum("physical", eps=0.5, vs=1.0)
+    b = continuation.branch(m, "oscillation", "Omega2", 5.9, 6.3)
+    sp = b.special_points("cycle-fold")
+    assert len(sp) == 1
+    om, psi = bm.smooth_drillstring_cycle_fold(dict(m.values), sp[0].u[0] + 0.01, sp[0].value + 0.001)
+    assert abs(sp[0].value - om) < 1e-9 and abs(sp[0].u[0] - psi) < 1e-7
+    assert b.stable[0] and not b.stable[-1]             # from the stable cycle to the unstable one
