@@ -120,3 +120,24 @@ def test_smooth_drillstring_fold_of_cycles_against_simulation(with_detectors):
     om, psi = bm.smooth_drillstring_cycle_fold(dict(m.values), sp[0].u[0] + 0.01, sp[0].value + 0.001)
     assert abs(sp[0].value - om) < 1e-9 and abs(sp[0].u[0] - psi) < 1e-7
     assert b.stable[0] and not b.stable[-1]             # from the stable cycle to the unstable one
+
+
+@pytest.mark.parametrize("model,label,dmu", [("hopf_normal_form", "supercritical", 0.02),
+                                              ("bautin", "subcritical", -0.02)])
+def test_hopf_cycle_start_on_the_section(model, label, dmu):
+    """From a located Hopf point: the first-order cycle's point on the section y = 0 (upwards)
+    against the exact circles (r^2 = -mu/a; Bautin's inner cycle s = 1 - sqrt(1 + mu)),
+    to the first-order accuracy O(dmu)."""
+    from contin.bifurcations import hopf
+    m = getattr(bm, model)()
+    b = continuation.branch(m, "origin", "mu", -0.5, 0.5)
+    sp = b.special_points("hopf")[0]
+    nf = hopf.normal_form(m.vector_field("flow"), sp.u, m.pvec(sp.parameters), param=m.index("mu"))
+    assert nf.criticality == label
+    with pytest.raises(ValueError):
+        hopf.cycle_start(nf, -dmu, lambda x: x[1], +1)       # no cycle on that side
+    x0, T = hopf.cycle_start(nf, dmu, lambda x: x[1], +1)
+    r2 = -dmu / m.values["a"] if model == "hopf_normal_form" else 1 - math.sqrt(1 + dmu)
+    assert abs(x0[1]) < 1e-12 and x0[0] > 0
+    assert x0[0] == pytest.approx(math.sqrt(r2), rel=abs(dmu))
+    assert T == pytest.approx(2 * math.pi / nf.omega)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from . import CycleDetector, DefiningSystem, deflate
+from . import CycleDetector, DefiningSystem, _householder_complement, deflate
 
 
 def test_function(monodromy: ca.SX, flow: ca.SX) -> ca.SX:
@@ -56,7 +56,6 @@ class CycleFoldDetector(CycleDetector):
         B = deflate(np.asarray(matrix, float), flow)
         ev, V = np.linalg.eig(B)
         k = int(np.argmin(np.abs(ev - 1.0)))
-        from . import _householder_complement
         v = np.real(_householder_complement(flow) @ V[:, k])
         return {"multiplier": complex(ev[k]), "eigenvector": v / np.linalg.norm(v)}
 

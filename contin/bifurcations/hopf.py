@@ -182,6 +182,31 @@ class HopfNormalForm:
         return base[:, None] + 2 * r * np.real(np.outer(self.q, np.exp(1j * np.asarray(phases))))
 
 
+def cycle_start(nf: HopfNormalForm, dmu: float, guard, direction: int,
+                samples: int = 720) -> tuple[np.ndarray, float]:
+    """A start on a Poincare section for the cycle emerging at a Hopf point: the point of
+    the first-order cycle :meth:`HopfNormalForm.cycle` at ``p_k* + dmu`` where
+    ``guard(x)`` (a numpy function of the state) crosses zero in ``direction`` (+1 or -1),
+    and the period estimate ``2 pi / omega``.  What a cycle branch switched from a Hopf
+    point starts from (as ``x0`` of its first segment and ``T``).
+
+    Raises
+    ------
+    ValueError
+        No cycle on this side, or the section does not cut the first-order cycle.
+    """
+    phases = np.linspace(0.0, 2 * np.pi, samples + 1)
+    X = nf.cycle(dmu, phases)
+    g = np.array([guard(X[:, j]) for j in range(X.shape[1])], float)
+    for j in range(samples):
+        a, b = g[j], g[j + 1]
+        if a != b and direction * (b - a) > 0 and a * b <= 0:
+            t = a / (a - b)
+            phase = phases[j] + t * (phases[j + 1] - phases[j])
+            return nf.cycle(dmu, np.array([phase]))[:, 0], nf.period
+    raise ValueError("the section does not cut the cycle emerging at this Hopf point")
+
+
 class _Derivatives:
     """Multilinear forms of ``f`` at ``(x, p)`` (second and third derivatives by AD),
     extended to complex arguments by multilinearity."""

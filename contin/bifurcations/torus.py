@@ -21,7 +21,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from . import CycleDetector, DefiningSystem, compound2
+from . import CycleDetector, DefiningSystem, compound2, nontrivial_multipliers
 
 
 def test_function(monodromy: ca.SX, flow: ca.SX) -> ca.SX:
@@ -50,7 +50,6 @@ class TorusDetector(CycleDetector):
         return mu[i] * mu[j] - 1.0
 
     def classify(self, matrix, flow=None) -> dict:
-        from . import nontrivial_multipliers
         mu = nontrivial_multipliers(matrix, flow)
         if len(mu) < 2:
             return {}
