@@ -437,3 +437,16 @@ def test_special_data_of_a_located_period_doubling(rossler_pd):
     S, f = ca.SX.sym("M", 3, 3), ca.SX.sym("f", 3)
     assert [d.label for d, _ in monitors("cycle", S, f)] == ["cycle-fold", "period-doubling", "torus"]
     assert [d.label for d, _ in monitors("cycle", S[:2, :2], f[:2])] == ["cycle-fold", "period-doubling"]
+
+
+def test_smooth_drillstring_hopf_curve_in_damping():
+    """``locate`` the Hopf point, ``curve`` it in (c1, Omega2): every point satisfies the
+    closed-form condition c1 + Tb'(Omega2) = 0."""
+    m = drillstring_smooth.pendulum("physical")
+    sp = continuation.locate(m, "Omega2", label="hopf", obj="fixed-point")
+    assert sp.label == "hopf" and sp.data["criticality"] == "subcritical"
+    c = continuation.curve(m, sp, "c1", bounds=(30.0, 60.0))
+    v = m.values
+    res = [c1 + _tb_slope(om, v, "physical") for c1, om in zip(c.values("c1"), c.values("Omega2"))]
+    assert len(c) > 5 and np.max(np.abs(res)) < 1e-8 * 60
+    assert c.values("c1").min() == pytest.approx(30.0) and c.values("c1").max() == pytest.approx(60.0)
