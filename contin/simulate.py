@@ -272,6 +272,7 @@ def cycle_guess(model: HybridModel, segments: Sequence[tuple[str, str]], x: np.n
     if x.shape != (len(model.state_names),) or not np.all(np.isfinite(x)):
         raise NoSolution(f"no {name} cycle at {_where(model, values)}: its guess must be a finite "
                          f"state of {len(model.state_names)} components, got {x!r}")
+    first = None
     for _ in range(periods):
         u = []
         start = x.copy()
@@ -291,9 +292,14 @@ def cycle_guess(model: HybridModel, segments: Sequence[tuple[str, str]], x: np.n
                                  f"declared exit {exit}")
             u += list(x) + [seg.t[-1] - seg.t[0]]
             _, x = next_state(model, mode, exit, seg.x[:, -1], values)
-        if np.max(np.abs(x - start)) <= tol * (1 + np.max(np.abs(x))):
-            break
-    return np.array(u)
+        gap = float(np.max(np.abs(x - start)))
+        if first is None:
+            first, gap0 = np.array(u), gap
+        if gap <= tol * (1 + np.max(np.abs(x))):
+            return np.array(u)          # a stable orbit, approached
+    # not approached: the last pass if the passes drew nearer (a slowly attracting orbit),
+    # else the one that started at the guess (an unstable orbit: the nearest to it)
+    return np.array(u) if gap < gap0 else first
 
 
 def grazing_guess(model: HybridModel, decl: GrazingObject, xg: np.ndarray,
