@@ -196,3 +196,8 @@ def pendulum(convention: str = "printed", **values: float) -> HybridModel:
                                limit_label="fold", guess=tangency))
     return m.with_values(**values)
 
+
+def model(convention: str | None = None, **values: float) -> HybridModel:
+    """The registry's entry point (``contin.models.factory``): :func:`pendulum`, convention
+    ``printed`` unless given."""
+    return pendulum("printed" if convention is None else convention, **values)

@@ -1,0 +1,179 @@
+"""The impact oscillator (models/impact.py) against closed forms and brute-force simulation.
+
+Closed form (derivation).  Without impacts ``x1'' + c x1' + k x1 = A cos(x3)``, ``x3 = w t``,
+has the steady response ``x1 = Re(A e^{i x3} / (k - w^2 + i c w)) = a cos(x3 - theta)`` with
+``a = A / sqrt((k - w^2)^2 + (c w)^2)``, ``theta = atan2(c w, k - w^2)``; its largest ``x1`` is
+``a``, so it touches the stop ``x1 = d`` (with zero velocity, at ``x3 = theta``) where
+``a = d``: the grazing curve ``A_g(w) = d sqrt((k - w^2)^2 + (c w)^2)``, ``A_g(1) = c d = 0.1``
+at the defaults.  The one-impact orbits meet the non-impacting one there (impact velocity 0).
+
+Brute force.  A ``solve_ivp`` (DOP853, 1e-12) of the field with its own events: the stop
+(``x1 - d`` increasing -> ``x2 := -e x2``) and the end of the forcing period (``x3 - pi``
+increasing); the Poincaré map at ``x3 = -pi`` and its fixed point by Newton's method.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hybrid_reference import newton_fixed_point, run_until
+
+import casadi as ca
+from contin import (CycleObject, HybridModel, ModelError, NoSolution, Parameter,
+                    continuation)
+from contin.models import impact
+
+BASE = dict(k=1.0, c=0.1, A=1.0, w=1.0, d=1.0, e=0.8)
+
+
+def grazing_A(w, k=1.0, c=0.1, d=1.0):
+    return d * math.hypot(k - w * w, c * w)
+
+
+def field(p):
+    return lambda y: [y[1], p["A"] * math.cos(y[2]) - p["c"] * y[1] - p["k"] * y[0], p["w"]]
+
+
+def period_map(p, x12):
+    """One forcing period from ``x3 = -pi``: (state at the next ``x3 = -pi``, impact
+    velocities met on the way, time)."""
+    y = np.array([x12[0], x12[1], -math.pi])
+    t_total, impacts = 0.0, []
+    rhs = field(p)
+    events = [(lambda y: y[0] - p["d"], +1), (lambda y: y[2] - math.pi, +1)]
+    for _ in range(50):
+        t, y, k, _ = run_until(rhs, y, events, 10 * 2 * math.pi / p["w"], max_step=0.05)
+        t_total += t
+        if k == 1:
+            return y[:2], impacts, t_total
+        impacts.append(y[1])
+        y[1] = -p["e"] * y[1]            # leaving the stop: x1 - d = 0 and decreasing, no event
+    raise RuntimeError("chattering: more than 50 impacts in one period")
+
+
+def reference_orbit(p, x12):
+    """Fixed point of the period map near ``x12``, its impact velocities and its period."""
+    fp = newton_fixed_point(lambda z: period_map(p, z)[0], x12)
+    _, impacts, T = period_map(p, fp)
+    return fp, impacts, T
+
+
+@pytest.fixture(scope="module")
+def model():
+    return impact.model()
+
+
+@pytest.fixture(scope="module")
+def one_impact_branch(model):
+    return continuation.branch(model, "one-impact", "A", start=1.0, stop=0.02)
+
+
+def max_x1(b, i):
+    return max(float(np.max(X[0])) for _, _, X in b.orbit(i))
+
+
+def test_one_impact_branch_ends_at_grazing(one_impact_branch):
+    b = one_impact_branch
+    sp = b.special_points("grazing")
+    assert sp, b.stop_reason
+    assert abs(sp[0].value - 0.1) < 1e-10
+    for i in range(len(b)):
+        assert max_x1(b, i) <= BASE["d"] + 1e-9
+
+
+def test_one_impact_branch_against_simulation(one_impact_branch):
+    b = one_impact_branch
+    A = b.values("A")
+    for i in sorted({0, len(b) // 3, 2 * len(b) // 3, int(np.argmin(A))}):
+        p = b.parameters_at(i)
+        segs = b.orbit(i)
+        assert [s[0] for s in segs] == ["free", "free"]
+        x_start = segs[0][2][:, 0]
+        v_impact = float(segs[0][2][1, -1])
+        assert abs(x_start[2] + math.pi) < 1e-10
+        fp, impacts, T = reference_orbit(p, x_start[:2])
+        assert len(impacts) == 1, (p["A"], impacts)
+        assert abs(impacts[0] - v_impact) < 1e-8, (p["A"], impacts[0], v_impact)
+        assert np.max(np.abs(fp - x_start[:2])) < 1e-8
+        assert abs(b.summary("period")[i] - T) < 1e-8
+        assert abs(T - 2 * math.pi / p["w"]) < 1e-8
+
+
+def test_grazing_located_from_both_objects(model):
+    g1 = continuation.locate(model, "A", label="grazing", obj="one-impact")
+    assert abs(g1.value - 0.1) < 1e-10
+    g2 = continuation.locate(model.with_values(A=0.05), "A", label="grazing", obj="non-impacting")
+    assert abs(g2.value - 0.1) < 1e-10
+    # the default label of the impact oscillator is its first terminal non-smooth point
+    assert abs(continuation.locate(model, "A", obj="one-impact").value - 0.1) < 1e-10
+
+
+def test_non_impacting_branch_closed_form(model):
+    b = continuation.branch(model.with_values(A=0.02), "non-impacting", "A", start=0.02, stop=1.0)
+    assert b.special_points("grazing"), b.stop_reason
+    assert abs(b.values("A").max() - 0.1) < 1e-10
+    a = b.values("A") / grazing_A(1.0)                # amplitude a = A / A_g * d, d = 1
+    assert np.max(np.abs(b.summary("position_max") - a)) < 1e-9
+    assert np.max(np.abs(b.summary("period") - 2 * math.pi)) < 1e-9
+    for i in range(len(b)):
+        assert max_x1(b, i) <= BASE["d"] + 1e-9
+
+
+def test_grazing_curve_closed_form(model):
+    g = continuation.locate(model, "A", label="grazing", obj="one-impact")
+    curve = continuation.curve(model, g, "w", bounds=(0.5, 1.5))
+    w, A = curve.values("w"), curve.values("A")
+    assert w.min() <= 0.5 + 1e-9 and w.max() >= 1.5 - 1e-9, curve.stop_reason
+    err = np.abs(A - np.array([grazing_A(x) for x in w]))
+    assert err.max() < 1e-9, (w[np.argmax(err)], err.max())
+
+
+# ---------------------------------------------------------------------- the old way
+def _declare(transitions, obj, phase_surface=True):
+    """The impact oscillator declared by hand with the given transitions and cycle."""
+    m = HybridModel("impact-old", ["x1", "x2", "x3"],
+                    [Parameter(n, v) for n, v in BASE.items()])
+    x1, x2, x3 = m.x[0], m.x[1], m.x[2]
+    k, c, A, w, d, e = (m.p[n] for n in BASE)
+    m.add_mode("free", [x2, A * ca.cos(x3) - c * x2 - k * x1, w])
+    m.add_surface("impact", x1 - d, +1, tangency_label="grazing")
+    if phase_surface:
+        m.add_surface("phase", x3 - math.pi, +1)
+    if "impact" in transitions:
+        m.add_transition("free", "impact", "free", reset=[x1, -e * x2, x3])
+    if "phase" in transitions:
+        m.add_transition("free", "phase", "free", reset=[x1, x2, x3 - 2 * math.pi])
+    m.add_object(obj)
+    return m
+
+
+OLD_WAYS = {
+    # both transitions, the cycle given with the one-exit shorthand
+    "shorthand": lambda: _declare(("impact", "phase"), CycleObject(
+        "one-impact", modes=("free",), guess=impact.one_impact_start)),
+    # one exit only: the impact, the forcing phase never reset
+    "impact-only": lambda: _declare(("impact",), CycleObject(
+        "one-impact", modes=("free",), guess=impact.one_impact_start), phase_surface=False),
+    # a cycle that ignores the phase surface: impact to impact
+    "ignores-phase": lambda: _declare(("impact", "phase"), CycleObject(
+        "one-impact", segments=[("free", "impact")], guess=impact.one_impact_start)),
+}
+
+
+@pytest.mark.parametrize("way", list(OLD_WAYS))
+def test_old_declaration_refused_or_right(way, one_impact_branch):
+    """Never an orbit through the stop: either refused, or the one-impact orbit itself."""
+    try:
+        m = OLD_WAYS[way]()
+        b = continuation.branch(m, "one-impact", "A", start=1.0, stop=0.5)
+    except (ModelError, NoSolution):
+        return
+    ref = reference_orbit(dict(BASE), impact.one_impact_start(BASE)[:2])
+    for i in range(len(b)):
+        assert max_x1(b, i) <= BASE["d"] + 1e-9, f"{way}: orbit through the stop"
+    i0 = int(np.argmin(np.abs(b.values("A") - 1.0)))
+    assert b.values("A")[i0] == 1.0
+    v = [float(X[1, -1]) for _, _, X in b.orbit(i0)]
+    assert min(abs(x - ref[1][0]) for x in v) < 1e-8
