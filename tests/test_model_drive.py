@@ -100,3 +100,25 @@ def test_stiff_drive_default_options():
     assert np.max(np.abs(P(z0) - z0)) < 1e-7
     f = fold(1e6, "printed")
     assert abs(f - OMEGA2_STAR) < 1e-3
+
+
+def reference_fold(p, convention, guess):
+    """The fold in Omega_ref by brute force: the release state ``(phi_r, 0, w2)`` and
+    ``Omega_ref`` such that the slip arc's first speed minimum is ``w1 = 0`` and the stick
+    from there returns to the release with the same ``w2`` (``fsolve`` on the two)."""
+    from scipy.optimize import fsolve
+
+    def residual(z):
+        q = dict(p, Omega_ref=z[1])
+        slip, stick, release = fields(q, convention)
+        acc = lambda y: slip(y)[1]
+        _, y, _, _ = run_until(slip, [q["Tbs"] / q["k1"], 0.0, z[0]], [(acc, +1)], 200.0,
+                               max_step=0.05)
+        w1_min = y[1]
+        y[1] = 0.0
+        _, y, _, _ = run_until(stick, y, [release], 200.0)
+        return [w1_min, y[2] - z[0]]
+
+    z, info, ok, msg = fsolve(residual, guess, xtol=1e-13, full_output=True)
+    assert ok == 1, msg
+    return z[1]
