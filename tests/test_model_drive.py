@@ -16,6 +16,8 @@ References:
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -80,12 +82,31 @@ def fold(km, convention="physical"):
     return continuation.locate(m, "Omega_ref", label="fold").value
 
 
+KMS = [1e5, 1e6, 1e7]
+
+
+def docs_table():
+    """The km-convergence table of docs/models.md: km -> fold value shown there."""
+    text = (Path(__file__).resolve().parent.parent / "docs" / "models.md").read_text()
+    rows = re.findall(r"^\| ([0-9.e+]+) \| ([0-9.]+) \|", text, re.M)
+    return {float(k): float(v) for k, v in rows}
+
+
+@pytest.mark.parametrize("km", [1e4, 1e5])
+def test_fold_against_brute_force(km):
+    p = dict(drillstring_drive.model("physical", km=km).values)
+    assert abs(fold(km) - reference_fold(p, "physical", [5.0, 5.0])) < 1e-8
+
+
 def test_fold_converges_to_pendulum_first_order():
-    kms = [1e4, 1e5, 1e6]
-    err = np.array([abs(fold(km) - OMEGA2_STAR) for km in kms])
+    folds = np.array([fold(km) for km in KMS])
+    err = np.abs(folds - OMEGA2_STAR)
     order = np.log10(err[:-1] / err[1:])
-    assert np.all(np.abs(order - 1) < 0.1), (err, order)
-    assert err[-1] < 1e-3
+    assert np.all(np.abs(order - 1) < 0.05), (err, order)
+    assert err[-1] < 2e-3
+    table = docs_table()
+    for km, f in zip(KMS, folds):
+        assert abs(table[km] - f) < 1e-9, (km, table.get(km), f)
 
 
 def test_stiff_drive_default_options():
