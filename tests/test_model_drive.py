@@ -78,8 +78,12 @@ def test_multipliers_against_poincare_map(convention, start):
 
 
 def fold(km, convention="physical"):
+    """The fold met following the stick-slip cycle upwards in Omega_ref from 4.0."""
     m = drillstring_drive.model(convention, km=km)
-    return continuation.locate(m, "Omega_ref", label="fold").value
+    b = continuation.branch(m, "stick-slip", "Omega_ref", start=4.0, stop=6.0)
+    (sp,) = b.special_points("fold")
+    assert b.values()[-1] == sp.value                # the branch ends there
+    return sp.value
 
 
 KMS = [1e5, 1e6, 1e7]
@@ -119,8 +123,8 @@ def test_stiff_drive_default_options():
     P = release_map(p, "physical", method="Radau")
     z0 = b.orbit(0)[0][2][1:, 0]
     assert np.max(np.abs(P(z0) - z0)) < 1e-7
-    f = fold(1e6, "printed")
-    assert abs(f - OMEGA2_STAR) < 1e-3
+    q = dict(drillstring_drive.model("printed", km=1e6).values)
+    assert abs(fold(1e6, "printed") - reference_fold(q, "printed", [5.2, 5.2])) < 1e-8
 
 
 def reference_fold(p, convention, guess):
@@ -143,3 +147,19 @@ def reference_fold(p, convention, guess):
     z, info, ok, msg = fsolve(residual, guess, xtol=1e-13, full_output=True)
     assert ok == 1, msg
     return z[1]
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "engine: a step beyond the stop whose integration error estimate is above the "
+    "tolerance ends the trace with stop_kind='accuracy' before the bound is checked; "
+    "continuation._run re-plans and restarts the trace from that point, outside the "
+    "bounds, so the bound is never crossed again and the branch runs on (also past "
+    "max_points, which each restarted piece counts afresh); locate's downward leg runs "
+    "into it (minutes for the drive at km=1e5)"))
+def test_branch_stops_at_its_bound_when_the_integration_is_replanned():
+    from contin import ContinuationOptions
+    m = drillstring_drive.model("physical", km=1e5)
+    b = continuation.branch(m, "stick-slip", "Omega_ref", start=4.3, stop=4.15,
+                            options=ContinuationOptions(max_points=8))
+    assert b.values().min() >= 4.15 - 1e-12, (b, b.values().min())
+    assert len(b) <= 8

@@ -86,7 +86,8 @@ def test_one_impact_branch_ends_at_grazing(one_impact_branch):
 def test_one_impact_branch_against_simulation(one_impact_branch):
     b = one_impact_branch
     A = b.values("A")
-    for i in sorted({0, len(b) // 3, 2 * len(b) // 3, int(np.argmin(A))}):
+    near = int(np.argmin(np.where(A > 0.1 + 1e-4, A, np.inf)))   # nearest to the grazing
+    for i in sorted({0, len(b) // 3, 2 * len(b) // 3, near}):
         p = b.parameters_at(i)
         segs = b.orbit(i)
         assert [s[0] for s in segs] == ["free", "free"]
