@@ -154,12 +154,13 @@ def reference_fold(p, convention, guess):
     "tolerance ends the trace with stop_kind='accuracy' before the bound is checked; "
     "continuation._run re-plans and restarts the trace from that point, outside the "
     "bounds, so the bound is never crossed again and the branch runs on (also past "
-    "max_points, which each restarted piece counts afresh); locate's downward leg runs "
-    "into it (minutes for the drive at km=1e5)"))
+    "max_points, which each restarted piece counts afresh); seen with tolerance 1e-10 "
+    "(at the default 1e-11 this branch happens not to re-plan beyond its stop)"))
 def test_branch_stops_at_its_bound_when_the_integration_is_replanned():
-    from contin import ContinuationOptions
+    from contin import ContinuationOptions, IntegrationOptions
     m = drillstring_drive.model("physical", km=1e5)
     b = continuation.branch(m, "stick-slip", "Omega_ref", start=4.3, stop=4.15,
-                            options=ContinuationOptions(max_points=8))
+                            options=ContinuationOptions(max_points=8),
+                            integration=IntegrationOptions(tolerance=1e-10))
     assert b.values().min() >= 4.15 - 1e-12, (b, b.values().min())
     assert len(b) <= 8

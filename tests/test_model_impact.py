@@ -103,12 +103,11 @@ def test_one_impact_branch_against_simulation(one_impact_branch):
 
 
 def test_grazing_located_from_both_objects(model):
-    g1 = continuation.locate(model, "A", label="grazing", obj="one-impact")
-    assert abs(g1.value - 0.1) < 1e-10
+    # without a label: the first terminal non-smooth point met, the grazing
+    g1 = continuation.locate(model, "A", obj="one-impact")
+    assert g1.label == "grazing" and abs(g1.value - 0.1) < 1e-10
     g2 = continuation.locate(model.with_values(A=0.05), "A", label="grazing", obj="non-impacting")
     assert abs(g2.value - 0.1) < 1e-10
-    # the default label of the impact oscillator is its first terminal non-smooth point
-    assert abs(continuation.locate(model, "A", obj="one-impact").value - 0.1) < 1e-10
 
 
 def test_non_impacting_branch_closed_form(model):
