@@ -1,4 +1,4 @@
-"""Mass on a moving belt: spring, Coulomb friction (static Fs > dynamic Fd), slip both ways and stick.
+"""Mass on a moving belt: spring, Coulomb friction (static Fs > dynamic Fd), slip both ways, stick.
 
 A mass ``m`` (position ``x``, velocity ``u``) is tied to a wall by a spring ``k`` and lies on a
 belt that moves at speed ``v > 0``; an optional dashpot ``c`` acts on the absolute velocity.
@@ -26,6 +26,10 @@ ends there); a stick that fails inside the mode ``"sliding"``.
 Objects: ``stick-slip`` (segments ``slip_neg -> lock_up``, ``stick -> release_back``; it starts
 at the release point ``k x = Fs - c v``, ``u = v``) and ``steady-slip`` (the mass at rest,
 ``x = Fd / k``, with the belt sliding under it).
+
+No periodic orbit crosses into reverse slip (a slip arc from the release ends at
+``k x = 2 Fd - Fs >= -Fs`` and sticks; a double slip loses ``4 Fd / k`` of amplitude), so no
+such object is declared; the ``cross_*`` surfaces serve transients and are watched.
 
 Undamped closed form (``c = 0``, ``omega = sqrt(k/m)``, ``D = (Fs - Fd)/k``): during slip
 ``x = Fd/k + D cos(omega t) + (v/omega) sin(omega t)``; the mass is back at belt speed after
@@ -82,11 +86,13 @@ def model(convention: str | None = None, **values: float) -> HybridModel:
     mdl.add_mode("stick", [v + 0 * x, 0 * u], holds={"sliding": sliding})
     mdl.add_surface("lock_up", u - v, direction=+1, tangency_label="fold", where=sliding,
                     description="belt speed reached from below, static friction holds")
-    mdl.add_surface("cross_up", u - v, direction=+1, tangency_label="reverse-tangency", where=-sliding,
+    mdl.add_surface("cross_up", u - v, direction=+1, tangency_label="reverse-tangency",
+                    where=-sliding,
                     description="belt speed reached from below, static friction cannot hold")
     mdl.add_surface("lock_down", u - v, direction=-1, tangency_label="fold", where=sliding,
                     description="belt speed reached from above, static friction holds")
-    mdl.add_surface("cross_down", u - v, direction=-1, tangency_label="reverse-tangency", where=-sliding,
+    mdl.add_surface("cross_down", u - v, direction=-1, tangency_label="reverse-tangency",
+                    where=-sliding,
                     description="belt speed reached from above, static friction cannot hold")
     mdl.add_surface("release_back", hold - Fs, direction=+1, tangency_label="no-release",
                     description="spring force has risen to the static friction")

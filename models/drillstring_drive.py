@@ -1,4 +1,4 @@
-"""Drill-string with the rotary table's dynamics: table speed, bit speed and twist (2 DOF, 3 states).
+"""Drill-string with the rotary table's dynamics: table speed, bit speed, twist (2 DOF, 3 states).
 
 The string and the bit are those of the pendulum (:mod:`contin.models.drillstring`, both sign
 conventions, spring torque ``T = k1 phi + k2 phi^3``, Coulomb friction ``Tbs``/``Tbd``); the

@@ -101,3 +101,26 @@ def test_friction_order_enforced():
     from contin import ParameterError
     with pytest.raises(ParameterError, match="Fs"):
         belt.model(Fs=0.4)
+
+
+def test_where_split_reverse_slip_then_stick():
+    """A transient from far out: slip crosses into reverse slip while |k x| > Fs at belt
+    speed, sticks once |k x| <= Fs.  Closed form (undamped): a slip arc between two
+    belt-speed points is symmetric about its centre (``+Fd/k`` in slip_neg, ``-Fd/k`` in
+    slip_pos), so each arrival is ``x' = 2 centre - x``."""
+    from contin import simulate
+    m = belt.model()
+    p = m.values
+    segs = simulate.hybrid(m, "slip_neg", [-5.0, 0.0], p, 25.0)
+    x = float(segs[0].x[0, -1])                       # the first arrival at belt speed
+    expected = []
+    for mode in ("slip_pos", "slip_neg", "slip_pos", "slip_neg"):
+        centre = -p["Fd"] / p["k"] if mode == "slip_pos" else p["Fd"] / p["k"]
+        x = 2 * centre - x
+        expected.append((mode, x))
+    ends = [s.ended_on for s in segs[:6]]
+    assert ends == ["cross_up", "cross_down", "cross_up", "cross_down", "lock_up", "release_back"]
+    for (mode, xe), seg in zip(expected, segs[1:5]):
+        assert seg.mode == mode and abs(float(seg.x[0, -1]) - xe) < 1e-9
+        assert abs(float(seg.x[1, -1]) - p["v"]) < 1e-9
+    assert abs(p["k"] * expected[-1][1]) <= p["Fs"] < abs(p["k"] * expected[-2][1])
