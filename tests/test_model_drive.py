@@ -149,13 +149,6 @@ def reference_fold(p, convention, guess):
     return z[1]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "engine: a step beyond the stop whose integration error estimate is above the "
-    "tolerance ends the trace with stop_kind='accuracy' before the bound is checked; "
-    "continuation._run re-plans and restarts the trace from that point, outside the "
-    "bounds, so the bound is never crossed again and the branch runs on (also past "
-    "max_points, which each restarted piece counts afresh); seen with tolerance 1e-10 "
-    "(at the default 1e-11 this branch happens not to re-plan beyond its stop)"))
 def test_branch_stops_at_its_bound_when_the_integration_is_replanned():
     from contin import ContinuationOptions, IntegrationOptions
     m = drillstring_drive.model("physical", km=1e5)
