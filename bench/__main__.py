@@ -24,7 +24,7 @@ from bench.common import (BRANCH_RANGE, CURVE_BOUNDS, CURVE_MAX_STEP, RESULTS, C
                           write_json)
 
 #: job modules, in the order they run (cold start before auto: auto reuses its warm CLI time)
-JOBS = ("branch", "fold", "fold_curve", "scaling", "profile", "models", "cold", "auto")
+JOBS = ("branch", "fold", "fold_curve", "per_model", "scaling", "profile", "models", "cold", "auto")
 SKIPPABLE = {"cold": "--no-cold", "profile": "--no-profile", "auto": "--no-auto", "scaling": "--no-scaling"}
 
 PRIME_CODE = f"""
