@@ -174,6 +174,13 @@ class CycleObject:
     modes: tuple[str, ...] | None = None
     guess: Guess | None = None
     segments: tuple[tuple[str, str], ...] | None = None
+    detect: bool | None = None
+
+    # ``detect``: test the non-trivial Floquet multipliers along branches (fold of cycles,
+    # period doubling, torus: ``contin.bifurcations``).  Their test functions' gradients
+    # need second derivatives of the flow (about twice the cost per point), so the default
+    # (None) is: yes for a smooth orbit (one segment ending on a section), no for a hybrid
+    # cycle, whose non-smooth folds and grazings are found without them.
 
     def __post_init__(self) -> None:
         if self.modes is None and self.segments is None:
@@ -181,6 +188,8 @@ class CycleObject:
                              f"(or modes=(...) where each mode has one exit)")
         if self.modes is not None and self.segments is not None:
             raise ModelError(f"cycle {self.name}: give segments or modes, not both")
+        if self.detect not in (None, True, False):
+            raise ModelError(f"cycle {self.name}: detect must be True, False or None, got {self.detect!r}")
         if self.guess is None or not callable(self.guess):
             raise ModelError(f"cycle {self.name}: guess must be a function of the parameter "
                              f"values returning a state, got {self.guess!r}")

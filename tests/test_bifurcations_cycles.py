@@ -12,38 +12,22 @@ from __future__ import annotations
 
 import math
 
-import casadi as ca
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
 import bifurcation_models as bm
-from contin import CycleObject, continuation
-from contin.bifurcations import cycle_fold, monitors
+from contin import continuation
+from contin.bifurcations import cycle_fold
 from contin.models import drillstring_smooth
-from contin.problems.base import Monitor
-from contin.problems.cycle import Cycle
 
 TOL = 1e-10
 
 
-class CycleWithDetectors(Cycle):
-    """The cycle problem plus the multiplier monitors (the proposed lines of cycle.py)."""
-
-    def _build(self):
-        u, ex = super()._build()
-        m = self.model
-        flow = m.vector_field(self.segment_modes[0])(self._x0[0], m.psym)
-        found = monitors("cycle", ex.stability, flow)
-        ex.M = ca.vertcat(ex.M, *[e for _, e in found])
-        self.monitors += [Monitor(d.monitor, d.label, False, "smooth", d.message) for d, _ in found]
-        return u, ex
-
-
 @pytest.fixture
-def with_detectors(monkeypatch):
-    monkeypatch.setitem(continuation._KINDS, CycleObject, CycleWithDetectors)
-    monkeypatch.setattr(continuation, "_PROBLEMS", {})
+def with_detectors():
+    """Smooth cycles (one segment on a section) test their multipliers by default
+    (``CycleObject.detect``); nothing to switch on."""
 
 
 def test_fold_of_cycles_of_the_bautin_normal_form_located(with_detectors):

@@ -115,6 +115,16 @@ class Cycle(Problem):
             times.append(tt)
             for w, expr in zip(seg.watches, seg.watch_exprs):
                 dense_watch.append((w, *sampled(m, mode, expr, pts, p), tt))
+        detect = obj.detect if obj.detect is not None else (
+            k == 1 and m.surfaces[self.signature[0][1]].section)
+        if detect:
+            # multiplier test functions of the monodromy (trivial multiplier deflated along
+            # the flow direction at the orbit's start)
+            from ..bifurcations import monitors
+            self._flow0 = m.vector_field(modes[0])(x0[0], p)
+            for d, e in monitors("cycle", Mono, self._flow0):
+                M.append(e)
+                self.monitors.append(Monitor(d.monitor, d.label, False, "smooth", d.message))
         ex = Expressions(F=ca.vertcat(*F), M=ca.vertcat(*M), orbit=orbit, orbit_time=times,
                          orbit_modes=modes, stability=Mono, errors=ca.vertcat(*errors),
                          watch=watch, dense_watch=dense_watch)
