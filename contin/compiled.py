@@ -2,10 +2,32 @@
 
 The hot-path functions (Newton kernels, point data) are ``SX`` functions
 that CasADi's virtual machine evaluates at once.  C code generated from
-them and compiled with ``gcc -O1`` runs several times faster, but compiling
-takes seconds, so it never happens in the foreground: on a cache miss the
-virtual-machine function is used and a detached background ``gcc`` writes
-the shared library into the cache; later runs load it.
+them and compiled with ``gcc -O1`` runs several times faster (measured: the
+drill-string cycle's kernel 0.11 ms in the virtual machine, 0.017 ms compiled),
+but compiling takes seconds, so it never happens in the foreground: on a cache
+miss the virtual-machine function is used and a detached background worker
+builds the shared library into the cache; later runs load it.
+
+Safety rules of the cache (a damaged cache must never crash a run or change an
+answer):
+
+* every library ``KEY.so`` has a checksum file ``KEY.so.sha256``, verified before
+  the library is loaded; a missing or wrong checksum discards the entry (one line
+  on stderr) and the function is rebuilt;
+* a new library is test-run in a child process (loaded and evaluated at fixed
+  inputs, compared with the virtual-machine function) before it is published;
+  one that crashes, hangs or gives other numbers is discarded and marked
+  ``KEY.so.skip`` (never retried, the virtual machine serves);
+* at most one compiler runs per cache folder: the worker holds an exclusive
+  ``flock`` on ``compiler.flock`` for its whole life (the kernel releases it when
+  the holder dies, so a dead holder's lock is taken over at once and a live one is
+  never run beside); the file records the holder's pid and start time;
+* ``gcc`` runs at low priority with bounded time (:data:`COMPILE_SECONDS`) and
+  memory (:data:`COMPILE_MEMORY` address space, ``RLIMIT_AS``);
+* generated code is kept small enough to compile in seconds: C files up to
+  :data:`MAX_O1_BYTES` are compiled with ``-O1`` (measured: 1 MB in 10-12 s,
+  300 MB), up to :data:`MAX_C_BYTES` with ``-O0`` (1 MB in 1.7 s), larger ones not
+  at all (marked ``.skip``; the virtual machine serves).
 
 Settings (environment):
 
@@ -18,14 +40,19 @@ Settings (environment):
 The key of an entry hashes the model's symbolic content, the problem and
 its options, the function's role, contin's own source and CasADi's version,
 so a change of any of them misses the cache instead of loading stale code.
+
+``contin cache info`` and ``contin cache clear`` show and empty the cache.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
-import logging
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -34,7 +61,22 @@ import numpy as np
 
 _SOURCE_HASH: str | None = None
 _LOADED: dict[str, ca.Function] = {}
-CFLAGS = ["-O1", "-shared", "-fPIC"]
+_WARNED: set[str] = set()
+_DISCARDED: list[str] = []                # entries discarded by this process
+_SPAWNED: list[subprocess.Popen] = []     # background workers this process started
+CFLAGS = ["-shared", "-fPIC"]
+#: C files up to this size are compiled with -O1, larger ones with -O0 (bytes)
+MAX_O1_BYTES = 1_500_000
+#: C files above this size are not compiled at all (bytes)
+MAX_C_BYTES = 6_000_000
+#: wall-clock bound of one gcc run (s) and of the test run of its library
+COMPILE_SECONDS = 120.0
+CHECK_SECONDS = 60.0
+#: address-space bound of one gcc run (bytes)
+COMPILE_MEMORY = 2 * 1024 ** 3
+#: the file the compiler's flock is held on (not ``*.lock``: it is never removed)
+SLOT = "compiler.flock"
+_log = logging.getLogger("contin")
 
 
 def mode() -> str:
@@ -78,31 +120,136 @@ def key_of(*parts: str) -> str:
     return "f" + h.hexdigest()[:24]
 
 
-def _compile(c_file: Path, so_file: Path, slot: Path) -> subprocess.Popen | None:
-    cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
-    if cc is None:
-        return None
-    tmp = so_file.with_name(f".{so_file.name}.{os.getpid()}.tmp")
-    # compile to a temporary name, then rename: a reader never sees a partial library;
-    # at low priority, and releasing the machine-wide compile slot at the end
-    script = (f'nice -n 19 "{cc}" {" ".join(CFLAGS)} "{c_file}" -o "{tmp}" -lm && '
-              f'mv -f "{tmp}" "{so_file}"; rm -f "{c_file}" "{tmp}" "{so_file}.lock" "{slot}"')
-    return subprocess.Popen(["sh", "-c", script], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+# ---------------------------------------------------------------------- checksums
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
-def _take(lock: Path, stale: float = 600.0) -> bool:
-    """Create ``lock`` exclusively; a lock older than ``stale`` seconds is broken."""
+def _checksum_path(so: Path) -> Path:
+    return so.with_name(so.name + ".sha256")
+
+
+def verified(so: Path) -> bool:
+    """Whether ``so`` matches the checksum recorded when it was published."""
     try:
-        os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-        return True
-    except FileExistsError:
-        try:
-            if time.time() - lock.stat().st_mtime > stale:
-                lock.unlink()
-        except OSError:
-            pass
+        want = _checksum_path(so).read_text(encoding="ascii").split()[0]
+        return file_sha256(so) == want
+    except (OSError, IndexError, UnicodeDecodeError):
         return False
+
+
+def _say(line: str) -> None:
+    """One line on stderr (at most once per message and process)."""
+    if line in _WARNED:
+        return
+    _WARNED.add(line)
+    try:
+        print(f"contin: {line}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
+def discard(so: Path, why: str) -> None:
+    """Remove a damaged entry (library and checksum), saying so on stderr (the first one
+    of a process: one line, however many entries are damaged)."""
+    for f in (so, _checksum_path(so)):
+        with contextlib.suppress(OSError):
+            f.unlink()
+    _DISCARDED.append(so.name)
+    if len(_DISCARDED) == 1:
+        _say(f"discarded damaged compiled-cache entry {so.name} ({why}); rebuilding it "
+             f"(uncompiled until then)")
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+# ---------------------------------------------------------------------- the compiler slot
+def _start_time(pid: int) -> str:
+    """The start time of process ``pid`` (clock ticks since boot; '' where unknown)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
+    except (OSError, IndexError):
+        return ""
+
+
+def _open_slot(d: Path) -> int:
+    return os.open(d / SLOT, os.O_RDWR | os.O_CREAT, 0o644)
+
+
+def take_slot(d: Path, wait: float = 0.0) -> int | None:
+    """The file descriptor holding the compiler slot of folder ``d``, or None if another
+    live process holds it (after waiting up to ``wait`` seconds).  The lock lives as long
+    as the descriptor (and the children that inherit it): the kernel releases it when its
+    holder dies."""
+    import fcntl
+    fd = _open_slot(d)
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except BlockingIOError:
+            if time.monotonic() >= deadline:
+                os.close(fd)
+                return None
+            time.sleep(0.1)
+    pid = os.getpid()
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{pid} {_start_time(pid)}\n".encode(), 0)
+    return fd
+
+
+def slot_holder(d: Path) -> tuple[int, str] | None:
+    """(pid, start time) of the live process compiling in folder ``d``, or None."""
+    import fcntl
+    try:
+        fd = os.open(d / SLOT, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            text = os.pread(fd, 100, 0).decode("ascii", "replace").split()
+            try:
+                return int(text[0]), text[1] if len(text) > 1 else ""
+            except (IndexError, ValueError):
+                return -1, ""
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+# ---------------------------------------------------------------------- loading
+def _load(key: str, so: Path) -> ca.Function | None:
+    """The verified library ``so``, or None (a damaged entry is discarded)."""
+    if not verified(so):
+        discard(so, "checksum mismatch" if _checksum_path(so).exists() else "no checksum")
+        return None
+    try:
+        f = ca.external(key, str(so))
+    except RuntimeError as e:
+        discard(so, f"cannot be loaded: {str(e).splitlines()[0] if str(e) else 'error'}")
+        return None
+    _LOADED[key] = f
+    return f
 
 
 def cached(fn: ca.Function, *key_parts: str) -> ca.Function:
@@ -120,55 +267,234 @@ def cached(fn: ca.Function, *key_parts: str) -> ca.Function:
     d = cache_dir()
     so = d / f"{key}.so"
     if so.exists():
-        try:
-            f = ca.external(key, str(so))
-            _LOADED[key] = f
+        f = _load(key, so)
+        if f is not None:
             return f
-        except RuntimeError:
-            try:
-                so.unlink()
-            except OSError:
-                pass
-    taken: list[Path] = []           # locks this call holds until the compiler owns them
+    if so.with_name(so.name + ".skip").exists():
+        return fn
     try:
         d.mkdir(parents=True, exist_ok=True)
-        lock = d / f"{key}.so.lock"
-        slot = d / "compiling.lock"      # one compilation at a time per cache folder
-        if m == "background":
-            if not _take(slot):
-                return fn
-            taken.append(slot)
-        if not _take(lock):
-            return fn
-        taken.append(lock)
-        renamed = ca.Function(key, fn.sx_in(), fn.call(fn.sx_in()))
-        cname = f"{key}_{os.getpid()}"      # a C identifier; the file is cname.c
-        c_path = Path(d / f"{cname}.c")
-        taken.append(c_path)
-        cg = ca.CodeGenerator(cname, {"with_header": False})
-        cg.add(renamed)
-        cg.generate(str(d) + os.sep)
-        # the shell script removes the C file and the locks it is given when it ends
-        proc = _compile(c_path, so, slot if m == "background" else lock)
+        if m == "background" and (any(p.poll() is None for p in _SPAWNED)
+                                  or slot_holder(d) is not None):
+            return fn                   # one compiler at a time; a later run compiles this
+        src = d / f".{key}.{os.getpid()}.casadi"
+        _atomic_bytes(src, ca.Function(key, fn.sx_in(), fn.call(fn.sx_in())).serialize().encode())
+        proc = _spawn(d, key, src, wait=m == "sync")
         if proc is None:
+            src.unlink(missing_ok=True)
             return fn
-        taken.clear()
+        # a build is pending: the mark names the worker (which rewrites and removes it;
+        # it needs far longer to start than this takes)
+        _marker(so).write_text(f"{proc.pid} {_start_time(proc.pid)}\n")
+        _SPAWNED[:] = [p for p in _SPAWNED if p.poll() is None] + [proc]
         if m == "sync":
             proc.wait()
-            lock.unlink(missing_ok=True)
             if so.exists():
-                f = ca.external(key, str(so))
-                _LOADED[key] = f
-                return f
+                f = _load(key, so)
+                if f is not None:
+                    return f
     except (OSError, RuntimeError) as e:  # a read-only or full cache, a broken library
-        logging.getLogger("contin").info("cache unavailable (%s); continuing uncompiled", e)
-    finally:
-        for f in taken:
-            try:
-                f.unlink()
-            except OSError:
-                pass
+        _log.info("cache unavailable (%s); continuing uncompiled", e)
     return fn
+
+
+def _compiler() -> str | None:
+    return shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
+
+
+def _spawn(d: Path, key: str, src: Path, wait: bool) -> subprocess.Popen | None:
+    """Start the worker that builds ``key`` from the serialised function ``src``."""
+    if _compiler() is None:
+        return None
+    return subprocess.Popen(
+        [sys.executable, "-m", "contin.compiled", "build", str(d), key, str(src),
+         "wait" if wait else "nowait"],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        start_new_session=True, env={**os.environ, "CONTIN_COMPILE": "off"})
+
+
+def _marker(so: Path) -> Path:
+    return so.with_name(so.name + ".lock")
+
+
+def _alive(pid: int, start: str) -> bool:
+    if not Path(f"/proc/{pid}").exists():
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except OSError:
+            return True
+        return True
+    return not start or _start_time(pid) == start
+
+
+def pending(d: Path) -> list[Path]:
+    """Marks of builds started or running whose process is alive."""
+    out = []
+    for f in d.glob("*.so.lock") if d.is_dir() else []:
+        try:
+            pid, start = (f.read_text().split() + [""])[:2]
+            if _alive(int(pid), start):
+                out.append(f)
+        except (OSError, ValueError):
+            continue
+    return out
+
+
+def wait_for_compiler(d: Path | None = None, timeout: float = COMPILE_SECONDS + CHECK_SECONDS) -> bool:
+    """Block until no compiler runs or is about to start in the cache folder (at most
+    ``timeout`` s); True if none."""
+    d = d or cache_dir()
+    deadline = time.monotonic() + timeout
+    while slot_holder(d) is not None or pending(d):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.2)
+    return True
+
+
+# ---------------------------------------------------------------------- the worker
+def _limits() -> None:                      # pragma: no cover - runs in the gcc child
+    import resource
+    with contextlib.suppress(OSError):
+        os.nice(19)
+    with contextlib.suppress(ValueError, OSError):
+        resource.setrlimit(resource.RLIMIT_AS, (COMPILE_MEMORY, COMPILE_MEMORY))
+    cpu = int(COMPILE_SECONDS) + 5
+    with contextlib.suppress(ValueError, OSError):
+        resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu))
+
+
+def flags_for(size: int) -> list[str] | None:
+    """gcc optimisation flags for a C file of ``size`` bytes (None: do not compile)."""
+    if size <= MAX_O1_BYTES:
+        return ["-O1"]
+    if size <= MAX_C_BYTES:
+        return ["-O0"]
+    return None
+
+
+def _run(cmd: list[str], timeout: float, limits: bool) -> tuple[bool, str]:
+    """Run ``cmd`` in its own process group; kill the group after ``timeout`` s."""
+    p = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.PIPE, start_new_session=True,
+                         preexec_fn=_limits if limits else None)
+    try:
+        _, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(OSError):
+            os.killpg(p.pid, 9)
+        p.wait()
+        return False, f"timed out after {timeout:g} s"
+    if p.returncode != 0:
+        tail = err.decode("utf-8", "replace").strip().splitlines()[-1:] if err else []
+        return False, f"exit {p.returncode}" + (f": {tail[0]}" if tail else "")
+    return True, ""
+
+
+def build(d: Path, key: str, src: Path, wait: bool) -> int:
+    """Compile, test-run and publish ``key`` (the worker's job; see the module doc)."""
+    so = d / f"{key}.so"
+    skip = so.with_name(so.name + ".skip")
+    marker = _marker(so)                    # visible sign of a build in progress
+    with contextlib.suppress(OSError):
+        marker.write_text(f"{os.getpid()} {_start_time(os.getpid())}\n")
+    slot = take_slot(d, wait=COMPILE_SECONDS + CHECK_SECONDS if wait else 0.0)
+    if slot is None:
+        src.unlink(missing_ok=True)
+        marker.unlink(missing_ok=True)
+        return 0
+    tmpdir = Path(tempfile.mkdtemp(prefix=f".build-{key}-", dir=d))
+    try:
+        if (so.exists() and verified(so)) or skip.exists():
+            return 0
+        fn = ca.Function.deserialize(src.read_text())
+        cname = f"{key}_{os.getpid()}"
+        cg = ca.CodeGenerator(cname, {"with_header": False})
+        cg.add(fn)
+        cg.generate(str(tmpdir) + os.sep)
+        c_file = tmpdir / f"{cname}.c"
+        size = c_file.stat().st_size
+        flags = flags_for(size)
+        if flags is None:
+            skip.write_text(f"generated C code of {size} bytes is above {MAX_C_BYTES}\n")
+            return 0
+        tmp_so = tmpdir / f"{key}.so"
+        ok, why = _run(["nice", "-n", "19", _compiler() or "gcc", *flags, *CFLAGS, str(c_file),
+                        "-o", str(tmp_so), "-lm"], COMPILE_SECONDS, limits=True)
+        if not ok:
+            skip.write_text(f"gcc {' '.join(flags)} on {size} bytes: {why}\n")
+            return 0
+        ok, why = _run([sys.executable, "-m", "contin.compiled", "check", str(tmp_so), key,
+                        str(src)], CHECK_SECONDS, limits=False)
+        if not ok:
+            skip.write_text(f"test run of the library failed: {why}\n")
+            return 0
+        digest = file_sha256(tmp_so)
+        _atomic_bytes(_checksum_path(so), f"{digest}  {so.name}\n".encode())
+        os.replace(tmp_so, so)
+        return 0
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+        src.unlink(missing_ok=True)
+        marker.unlink(missing_ok=True)
+        os.close(slot)
+
+
+def check(so: Path, key: str, src: Path) -> int:
+    """Load library ``so`` and compare it with the serialised function at fixed inputs
+    (run in a child process: a library that crashes kills only the child)."""
+    fn = ca.Function.deserialize(src.read_text())
+    lib = ca.external(key, str(so))
+    rng = np.random.default_rng(12345)
+    for trial in range(3):
+        args = [rng.uniform(0.5, 1.5, fn.size_in(i)) for i in range(fn.n_in())]
+        for a, b in zip(lib(*args) if fn.n_out() > 1 else [lib(*args)],
+                        fn(*args) if fn.n_out() > 1 else [fn(*args)]):
+            a, b = np.array(a, float), np.array(b, float)
+            if a.shape != b.shape:
+                return 1
+            same = (a == b) | (np.isnan(a) & np.isnan(b)) | \
+                np.isclose(a, b, rtol=1e-9, atol=1e-12 * (1 + np.nanmax(np.abs(b), initial=0)))
+            if not same.all():
+                return 1
+    return 0
+
+
+# ---------------------------------------------------------------------- cache info / clear
+def info(d: Path | None = None) -> dict:
+    """What the cache folder holds: libraries, their size, skipped and damaged entries,
+    the running compiler."""
+    d = d or cache_dir()
+    libs = sorted(d.glob("*.so")) if d.is_dir() else []
+    damaged = [p.name for p in libs if not verified(p)]
+    return {"folder": str(d), "libraries": len(libs),
+            "bytes": sum(p.stat().st_size for p in libs),
+            "skipped": len(list(d.glob("*.so.skip"))) if d.is_dir() else 0,
+            "damaged": damaged, "compiler": slot_holder(d) if d.is_dir() else None}
+
+
+def clear(d: Path | None = None) -> int:
+    """Remove every entry (libraries, checksums, skip marks, leftovers); the number of
+    files removed.  A compiler at work finishes its one library."""
+    d = d or cache_dir()
+    if not d.is_dir():
+        return 0
+    n = 0
+    busy = {f.name for f in pending(d)}
+    for pattern in ("*.so", "*.so.sha256", "*.so.skip", ".*.casadi", ".*.tmp", "*.c", "*.so.lock"):
+        for f in d.glob(pattern):
+            if f.name in busy:
+                continue
+            with contextlib.suppress(OSError):
+                f.unlink()
+                n += 1
+    for f in d.glob(".build-*"):
+        if slot_holder(d) is None:
+            shutil.rmtree(f, ignore_errors=True)
+    return n
+
 
 class Evaluator:
     """Zero-copy evaluation of a function ``(u, p) -> one column`` (CasADi's buffer
@@ -194,3 +520,17 @@ class Evaluator:
         out = np.zeros(self._n)
         out[self._rows] = self._res
         return out
+
+
+def _worker(argv: list[str]) -> int:        # pragma: no cover - runs in a child process
+    if argv[:1] == ["build"] and len(argv) == 5:
+        return build(Path(argv[1]), argv[2], Path(argv[3]), argv[4] == "wait")
+    if argv[:1] == ["check"] and len(argv) == 4:
+        return check(Path(argv[1]), argv[2], Path(argv[3]))
+    print("usage: python -m contin.compiled build DIR KEY SRC wait|nowait | check SO KEY SRC",
+          file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":                  # pragma: no cover
+    sys.exit(_worker(sys.argv[1:]))
