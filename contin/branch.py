@@ -24,6 +24,9 @@ import numpy as np
 from .errors import FileFormatError, ModelError
 
 FORMAT = "contin-branch"
+#: the format of a file of several branches; files written before 0.2 say "contin-branchs"
+MULTI_FORMAT = "contin-branches"
+MULTI_FORMATS = (MULTI_FORMAT, "contin-branchs")
 META = ["model", "variant", "object", "kind", "free", "stop_reason", "meta", "special"]
 #: CSV columns after META: on each branch's first row its number of rows, on the file's
 #: first row the number of branches (a file cut at the end of a line is then detected)
@@ -367,8 +370,8 @@ class Branch:
             (the message names the field).
         """
         if not isinstance(d, dict) or d.get("format") != FORMAT:
-            if isinstance(d, dict) and d.get("format") == FORMAT + "s":
-                raise FileFormatError(f"this file holds several branches (format {FORMAT}s): "
+            if isinstance(d, dict) and d.get("format") in MULTI_FORMATS:
+                raise FileFormatError(f"this file holds several branches (format {d['format']}): "
                                       f"read it with contin.load_branches")
             raise FileFormatError("not a contin branch file (missing format: contin-branch)")
         if d.get("version") != VERSION:
@@ -663,7 +666,7 @@ def load_branches(path: str | os.PathLike) -> list[Branch]:
         if suffix == ".csv":
             return Branch.from_csv(text)
         d = _json(path, text)
-        if isinstance(d, dict) and d.get("format") == FORMAT + "s":
+        if isinstance(d, dict) and d.get("format") in MULTI_FORMATS:
             if d.get("version") != VERSION:
                 raise FileFormatError(f"branch file version {d.get('version')!r} is not supported "
                                       f"(this contin reads version {VERSION})")
@@ -679,13 +682,18 @@ def load_branches(path: str | os.PathLike) -> list[Branch]:
         return [Branch.from_dict(d)]
 
 
+def branches_to_json(branches: list[Branch]) -> str:
+    """Several branches as the text of a JSON file (format ``contin-branches``)."""
+    return json.dumps({"format": MULTI_FORMAT, "version": VERSION,
+                       "branches": [b.to_dict() for b in branches]}, indent=1) + "\n"
+
+
 def save_branches(branches: list[Branch], path: str | os.PathLike) -> None:
     """Write several branches to one file (JSON: a list; CSV: stacked rows), atomically."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".json":
-        text = json.dumps({"format": FORMAT + "s", "version": VERSION,
-                           "branches": [b.to_dict() for b in branches]}, indent=1) + "\n"
+        text = branches_to_json(branches)
     elif suffix == ".csv":
         _csv_writable(branches, path)
         text = branches_to_csv(branches)

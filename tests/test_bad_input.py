@@ -385,7 +385,7 @@ CLI_CASES = [
     (B + ["--max-step", "1e-9"], "got 1e-09"),
     (B + ["--max-step", "big"], "'big' is not a number"),
     (B + ["--max-points", "1"], "--max-points must be an integer in [2, 100000], got 1"),
-    (B + ["--max-points", "2.5"], "--max-points: invalid int value: '2.5'"),
+    (B + ["--max-points", "2.5"], "--max-points: '2.5' is not an integer"),
     (B + ["--max-points", "1000000000"], "--max-points must be an integer in [2, 100000]"),
     (FC + ["--max-step", "0"], "--max-step must be a finite number >= 1e-06"),
     (FC + ["--max-points", "0"], "--max-points must be an integer in [2, 100000]"),

@@ -29,7 +29,8 @@ R = reference
 
 OMEGA2_FOLD = 5.2262888049454          # closed form / AUTO-07p, k2 = 0 (docs: reference/model.md)
 SLIP_TIME_FOLD = 4.9167089224
-FOLD_KEYS = {"model", "convention", "param", "value", "parameters", "slip_time", "period"}
+FOLD_KEYS = {"model", "convention", "param", "value", "parameters", "slip_time", "period",
+             "object", "label", "segment_times"}
 PARAMS = {"J1", "c1", "k1", "k2", "Omega2", "Tbs", "Tbd"}
 
 
@@ -46,7 +47,8 @@ def assert_one_line(err: str) -> None:
 
 # ---------------------------------------------------------------------- fold
 def fold_json(capsys, *extra):
-    code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--json", *extra)
+    param = () if "--param" in extra else ("--param", "Omega2")
+    code, out, err = run(capsys, "fold", "drillstring", *param, "--json", *extra)
     assert code == 0, err
     assert err == ""
     assert out.count("\n") == 1                      # exactly one JSON object, one line
@@ -64,6 +66,11 @@ def test_fold_json_value_and_keys(capsys):
     assert abs(d["slip_time"] - SLIP_TIME_FOLD) < 1e-8
     assert math.isfinite(d["period"]) and d["period"] > d["slip_time"]
     assert all(isinstance(v, float) for v in (d["value"], d["slip_time"], d["period"]))
+    assert d["object"] == "stick-slip" and d["label"] == "fold"
+    assert set(d["segment_times"]) == {"slip", "stick"}
+    assert d["segment_times"]["slip"] == d["slip_time"]
+    assert d["segment_times"]["slip"] + d["segment_times"]["stick"] == pytest.approx(d["period"],
+                                                                                     rel=1e-12)
 
 
 def test_fold_json_physical_same_value(capsys):
@@ -108,7 +115,8 @@ def test_fold_in_friction_torque(capsys):
 def test_fold_report_and_range(capsys):
     code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--from", "7", "--to", "5")
     assert code == 0 and err == ""
-    assert "Omega2 = 5.22628880494" in out and "slip time" in out and "period" in out
+    assert "Omega2 = 5.22628880494" in out and "segment times: slip 4.91670892" in out
+    assert "period" in out
 
 
 @pytest.mark.parametrize("lo, hi", [("6", "7"), ("4", "5")])
@@ -370,7 +378,9 @@ def test_models_and_version(capsys):
     code, out, err = run(capsys, "models")
     assert code == 0 and err == ""
     assert out.startswith("drillstring: ")
-    assert "stick-slip" in out and "Omega2=4.6" in out
+    assert "objects: fixed-point, stick-slip, unstable" in out
+    assert "Omega2 = 4.6 rad/s, in (0, 1000]" in out          # value, unit, allowed range
+    assert "conventions (--convention, the model's variant): printed (default), physical" in out
     code, out, err = run(capsys, "--version")
     assert code == 0 and out.strip() == f"contin {contin.__version__}"
 
