@@ -1,7 +1,7 @@
 """The rotating torsional pendulum with nonlinear stiffness (drill-string stick-slip).
 
 One degree of freedom: twist and bit speed.  Spring torque
-``T(phi) = k1*phi + k2*phi**3``, viscous damping on the absolute bit speed,
+``T(phi) = k1*phi + k2*phi**3`` (k1 in N m/rad, k2 in N m/rad^3), viscous damping on the absolute bit speed,
 Coulomb friction on the bit with static ``Tbs`` and dynamic ``Tbd`` torque.
 Two sign conventions (see ``docs/model.md``):
 
@@ -41,11 +41,11 @@ def _parameters(convention: str) -> list[Parameter]:
     return [
         Parameter("J1", 374.0, "kg m^2", 0.0, 1e6, low_open=True,
                   description="equivalent inertia of string and bit"),
-        Parameter("c1", 42.0, "N m s", 0.0, 1e5, low_open=True,
+        Parameter("c1", 42.0, "N m s/rad", 0.0, 1e5, low_open=True,
                   description="viscous damping on the absolute bit speed"),
-        Parameter("k1", 473.0, "N m", 0.0, 1e6, low_open=True,
+        Parameter("k1", 473.0, "N m/rad", 0.0, 1e6, low_open=True,
                   description="linear torsional stiffness"),
-        Parameter("k2", 0.0, "N m", -1e4, 1e4, description="cubic stiffness coefficient"),
+        Parameter("k2", 0.0, "N m/rad^3", -1e4, 1e4, description="cubic stiffness coefficient"),
         Parameter("Omega2", 4.6, "rad/s", 0.0, 1e3, low_open=True,
                   description="rotary-table speed"),
         Parameter("Tbs", tbs, "N m", 0.0, 1e7, low_open=True, description="static friction torque"),
@@ -162,6 +162,13 @@ def pendulum(convention: str = "printed", **values: float) -> HybridModel:
     m.add_observable("torque", T, "N m")
 
     def check(v: Mapping[str, float]) -> str | None:
+        for name in ("Tbs", "Tbd"):            # the release limit divides by Tbs^2
+            if v[name] ** 2 == 0.0:
+                return (f"parameter {name} = {v[name]!r} is too small to compute with "
+                        f"({name}^2 underflows to 0); give {name} >= 1e-150 N m")
+            if not math.isfinite(v[name] / v["k1"]):
+                return (f"parameter k1 = {v['k1']!r} is too small for {name} = {v[name]:g}: "
+                        f"the twist {name}/k1 overflows; give k1 >= {v[name] / 1e300:.3g} N m/rad")
         if convention == "printed" and not v["Tbd"] > v["Tbs"]:
             return (f"convention printed requires Tbd > Tbs (the paper's printed values), "
                     f"got Tbs={v['Tbs']:g}, Tbd={v['Tbd']:g}")
@@ -173,7 +180,7 @@ def pendulum(convention: str = "printed", **values: float) -> HybridModel:
             return (f"parameter k2 = {v['k2']!r} admits no release point: the softening spring "
                     f"torque k1*phi + k2*phi^3 never reaches Tbs = {v['Tbs']:g} N m "
                     f"(it peaks at {peak_torque(v['k1'], v['k2']):.6g} N m); with k1 = {v['k1']:g}, "
-                    f"Tbs = {v['Tbs']:g} the allowed range is k2 >= {k2_min:.6g} N m")
+                    f"Tbs = {v['Tbs']:g} the allowed range is k2 >= {k2_min:.6g} N m/rad^3")
         return None
 
     m.add_constraint(check)
