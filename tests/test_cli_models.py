@@ -1,0 +1,229 @@
+"""MODEL on the command line: built-in names, ``path/to/file.py:function`` user models,
+``contin models``, ``--object``/``--label``, and the hook for extra subcommands."""
+from __future__ import annotations
+
+import json
+import subprocess
+import textwrap
+
+import pytest
+
+from contin import cli
+from script_helpers import contin_script
+
+#: closed form of the fold in Omega2 of the drill-string pendulum (docs/model.md)
+OMEGA2_FOLD = 5.226288804945475
+
+#: a user's model file: the stick-slip oscillator of the paper declared from scratch with
+#: the public API (printed convention), so its fold must be the closed form above
+USER_MODEL = textwrap.dedent('''
+    """A friction oscillator written by a user."""
+    import numpy as np
+    from contin import CycleObject, HybridModel, Parameter
+
+
+    def oscillator(convention=None):
+        if convention not in (None, "plain"):
+            raise ValueError(f"unknown convention {convention!r}")
+        m = HybridModel("user-oscillator", ["phi", "w"], [
+            Parameter("J1", 374.0, "kg m^2", 0.0, 1e6, low_open=True),
+            Parameter("c1", 42.0, "N m s/rad", 0.0, 1e5, low_open=True),
+            Parameter("k1", 473.0, "N m/rad", 0.0, 1e6, low_open=True),
+            Parameter("Omega2", 4.6, "rad/s", 0.0, 1e3, low_open=True),
+            Parameter("Tbs", 2000.0, "N m", 0.0, 1e7, low_open=True),
+            Parameter("Tbd", 4000.0, "N m", 0.0, 1e7, low_open=True),
+        ], variant=convention or "")
+        phi, w = m.x[0], m.x[1]
+        p = m.p
+        T = p["k1"] * phi
+        m.add_mode("slip", [w - p["Omega2"], (p["Tbd"] - p["c1"] * w - T) / p["J1"]])
+        m.add_mode("stick", [-p["Omega2"], 0 * w])
+        m.add_surface("release", T - p["Tbs"], direction=-1, tangency_label="no-release")
+        m.add_surface("stop", w, direction=-1, tangency_label="fold")
+        m.add_transition("slip", "stop", "stick")
+        m.add_transition("stick", "release", "slip")
+        m.add_observable("speed", w, "rad/s")
+        m.add_object(CycleObject("cycle", ("slip", "stick"),
+                                 lambda v: np.array([v["Tbs"] / v["k1"], 0.0])))
+        return m
+
+
+    def not_a_model():
+        return 42
+
+
+    def broken():
+        x = 1
+        raise ValueError("the user's mistake")
+
+
+    NUMBER = 7
+''')
+
+
+def run(capsys, *argv):
+    code = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def one_line(err: str) -> None:
+    assert err.endswith("\n") and err.count("\n") == 1 and "Traceback" not in err, repr(err)
+
+
+@pytest.fixture
+def user_file(tmp_path):
+    path = tmp_path / "mymodel.py"
+    path.write_text(USER_MODEL)
+    return path
+
+
+def test_user_model_fold_is_the_closed_form(capsys, user_file):
+    code, out, err = run(capsys, "fold", f"{user_file}:oscillator", "--param", "Omega2", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["model"] == "user-oscillator" and d["object"] == "cycle" and d["label"] == "fold"
+    assert abs(d["value"] - OMEGA2_FOLD) < 1e-9
+    assert set(d["segment_times"]) == {"slip", "stick"}
+    assert d["slip_time"] == d["segment_times"]["slip"]
+
+
+def test_user_model_set_and_convention(capsys, user_file):
+    """--set moves the user's base values exactly as the built-in's (same equations);
+    --convention is passed to the function only when given."""
+    code, out, err = run(capsys, "fold", f"{user_file}:oscillator", "--param", "Omega2",
+                         "--set", "c1=45", "--convention", "plain", "--json")
+    assert code == 0, err
+    user = json.loads(out)
+    assert user["convention"] == "plain" and user["parameters"]["c1"] == 45.0
+    code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--set", "c1=45",
+                         "--json")
+    assert code == 0, err
+    assert user["value"] == pytest.approx(json.loads(out)["value"], rel=1e-10)
+    assert user["value"] != pytest.approx(OMEGA2_FOLD, rel=1e-6)
+
+
+def test_user_model_branch_and_fold_curve(capsys, user_file, tmp_path):
+    code, out, err = run(capsys, "branch", f"{user_file}:oscillator", "--param", "Omega2",
+                         "--from", "4", "--to", "6", "--out", tmp_path / "b.json")
+    assert code == 0, err
+    assert "speed_max" in out and "cycle" in out
+    code, out, err = run(capsys, "fold-curve", f"{user_file}:oscillator", "--params", "c1",
+                         "Omega2", "--from", "40", "--to", "44", "--object", "cycle",
+                         "--label", "fold", "--out", tmp_path / "c.csv")
+    assert code == 0, err
+    assert "fold curve of cycle in (c1, Omega2)" in out
+
+
+@pytest.mark.parametrize("spec, words", [
+    ("{dir}/absent.py:oscillator", "model file {dir}/absent.py does not exist"),
+    ("{dir}:oscillator", "is not a file"),
+    ("{file}:nothing", "has no function 'nothing' (it defines broken, not_a_model, oscillator)"),
+    ("{file}:not_a_model", "returned int, not a contin.HybridModel"),
+    ("{file}:NUMBER", "NUMBER is a int, not a function"),
+    ("{file}:broken", "raised ValueError at line {line}: the user's mistake"),
+    ("{file}:2bad", "'2bad' is not a function name"),
+    ("{syntax}:f", "line 3: SyntaxError"),
+    ("{importerr}:f", "line 2: ZeroDivisionError: division by zero"),
+    ("{exits}:f", "SystemExit"),
+    ("nomodel", "unknown model 'nomodel'; known: drillstring"),
+])
+def test_bad_model_files_exit_2_with_one_line(capsys, tmp_path, user_file, spec, words):
+    (tmp_path / "syntax.py").write_text("def f():\n    return 1\ndef (:\n")
+    (tmp_path / "importerr.py").write_text("import math\nx = 1 / 0\n")
+    (tmp_path / "exits.py").write_text("import sys\nsys.exit(3)\n")
+    fill = {"dir": str(tmp_path), "file": str(user_file), "syntax": str(tmp_path / "syntax.py"),
+            "importerr": str(tmp_path / "importerr.py"), "exits": str(tmp_path / "exits.py"),
+            "line": USER_MODEL.splitlines().index('    raise ValueError("the user\'s mistake")') + 1}
+    code, out, err = run(capsys, "fold", spec.format(**fill), "--param", "Omega2")
+    assert code == 2, err
+    assert out == ""
+    one_line(err)
+    assert words.format(**fill) in err, err
+
+
+def test_convention_to_a_function_that_takes_none(capsys, tmp_path, user_file):
+    path = tmp_path / "plain.py"
+    path.write_text(f"import sys\nsys.path.insert(0, {str(tmp_path)!r})\n"
+                    "from mymodel import oscillator\n\ndef model():\n    return oscillator()\n")
+    code, out, err = run(capsys, "fold", f"{path}:model", "--param", "Omega2",
+                         "--convention", "x")
+    assert code == 2
+    one_line(err)
+    assert "does not take a convention (--convention x was given)" in err
+
+
+def test_user_model_bad_set_names_the_parameter(capsys, user_file):
+    code, out, err = run(capsys, "fold", f"{user_file}:oscillator", "--param", "Omega2",
+                         "--set", "k2=1")
+    assert code == 2
+    one_line(err)
+    assert "unknown parameter 'k2' for model user-oscillator" in err
+
+
+def test_script_with_a_user_model(user_file):
+    p = subprocess.run([contin_script(), "fold", f"{user_file}:oscillator", "--param", "Omega2",
+                        "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert abs(json.loads(p.stdout)["value"] - OMEGA2_FOLD) < 1e-9
+
+
+# ---------------------------------------------------------------------- --object, --label
+def test_fold_object_and_label(capsys):
+    code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--object",
+                         "unstable", "--label", "fold", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["object"] == "unstable" and d["label"] == "fold"
+    assert abs(d["value"] - OMEGA2_FOLD) < 1e-9          # the same fold, met from the other side
+    assert set(d["segment_times"]) == {"slip"}
+
+
+def test_unknown_object_exits_2(capsys):
+    code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--object", "limit")
+    assert code == 2
+    one_line(err)
+    assert "unknown object 'limit' for model drillstring; known: fixed-point, stick-slip, unstable" in err
+
+
+def test_label_never_met_exits_1(capsys):
+    code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--label", "bogus")
+    assert code == 1
+    one_line(err)
+    assert "no bogus of stick-slip in Omega2" in err
+
+
+# ---------------------------------------------------------------------- contin models
+def test_models_lists_objects_parameters_units_ranges(capsys):
+    code, out, err = run(capsys, "models")
+    assert code == 0 and err == ""
+    for line in ("J1     = 374 kg m^2, in (0, 1e+06]", "k1     = 473 N m/rad, in (0, 1e+06]",
+                 "k2     = 0 N m/rad^3, in [-10000, 10000]", "c1     = 42 N m s/rad"):
+        assert line in out, out
+
+
+# ---------------------------------------------------------------------- extra commands
+def test_extra_commands_are_registered(capsys, monkeypatch):
+    seen = {}
+
+    def add(p):
+        cli.add_model_arguments(p)
+        p.add_argument("--param", required=True)
+
+    def work(args):
+        model, sets = cli.model_from_args(args)
+        seen.update(model=model.name, sets=sets, param=args.param)
+        print("swept")
+        return 0
+
+    monkeypatch.setattr(cli, "COMMANDS", [cli.Command("sweep", "a test command", add, work)])
+    code, out, err = run(capsys, "sweep", "drillstring", "--param", "Omega2", "--set", "k2=0.5")
+    assert code == 0 and out == "swept\n", err
+    assert seen == {"model": "drillstring", "sets": {"k2": 0.5}, "param": "Omega2"}
+    code, out, err = run(capsys, "sweep", "drillstring")
+    assert code == 2 and "the following arguments are required: --param" in err
+
+
+def test_plugin_module_is_optional(monkeypatch):
+    monkeypatch.setattr(cli, "PLUGINS", ("contin.no_such_module",))
+    assert all(c.name != "sweep" for c in cli._extra_commands())
