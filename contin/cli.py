@@ -472,6 +472,14 @@ def _check_path(path: str, option: str, suffixes: tuple[str, ...]) -> Path:
         raise UsageError(f"{option} needs a file name (or - for standard output), got {path!r}")
     out = Path(path)
     try:
+        try:
+            limit = os.pathconf(out.parent if out.parent.name else ".", "PC_NAME_MAX")
+        except (OSError, ValueError):
+            limit = 255
+        # the file is written through a temporary ".NAME.xxxxxxxx.tmp" next to it
+        if len(os.fsencode(out.name)) + 14 > limit:
+            raise FileFormatError(f"cannot write {_shown(path)}: the file name is "
+                                  f"{len(out.name)} characters, at most {limit - 14} are possible")
         if out.is_dir():
             raise FileFormatError(f"cannot write {path}: it is a directory")
         if out.suffix.lower() not in suffixes:
@@ -482,14 +490,6 @@ def _check_path(path: str, option: str, suffixes: tuple[str, ...]) -> Path:
             raise FileFormatError(f"cannot write {path}: folder {parent} does not exist")
         if not os.access(parent, os.W_OK | os.X_OK):
             raise FileFormatError(f"cannot write {path}: folder {parent} is not writable")
-        try:
-            limit = os.pathconf(parent, "PC_NAME_MAX")
-        except (OSError, ValueError):
-            limit = 255
-        # the file is written through a temporary ".NAME.xxxxxxxx.tmp" next to it
-        if len(os.fsencode(out.name)) + 14 > limit:
-            raise FileFormatError(f"cannot write {_shown(path)}: the file name is "
-                                  f"{len(out.name)} characters, at most {limit - 14} are possible")
     except OSError as e:
         raise FileFormatError(f"cannot write {_shown(path)}: {e.strerror or e}") from None
     return out
@@ -983,41 +983,75 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+class _StdoutError(OSError):
+    """Writing to standard output failed (a full disk, a closed reader)."""
+
+
+class _GuardedStdout:
+    """Standard output whose write errors are told apart from every other OSError."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise _StdoutError(e.errno, e.strerror) from None
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as e:
+            raise _StdoutError(e.errno, e.strerror) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI on ``argv`` (default ``sys.argv[1:]``); return the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    with _SIGNAL.installed():
-        code = _main(argv)
-    return _flush_stdout(code)
-
-
-def _flush_stdout(code: int) -> int:
-    """Flush standard output; a full disk or a closed reader is exit 2 (one line)."""
+    real = sys.stdout
+    sys.stdout = _GuardedStdout(real)
     try:
-        sys.stdout.flush()
-    except BrokenPipeError:
-        _silence_stdout()
-        return 141 if code == EXIT_OK else code
-    except OSError as e:
-        _silence_stdout()
-        return _fail(f"contin: cannot write to standard output: {e.strerror or e}",
-                     EXIT_BAD_INPUT)
+        with _SIGNAL.installed():
+            code = _main(argv, flush=True)
+    finally:
+        if isinstance(sys.stdout, _GuardedStdout):
+            sys.stdout = real
     return code
 
 
 def _silence_stdout() -> None:
     # the interpreter flushes stdout again at exit: give it somewhere harmless to write
-    with contextlib.suppress(OSError):
-        sys.stdout = open(os.devnull, "w")
+    if getattr(sys.stdout, "_stream", sys.stdout) is not sys.__stdout__:
+        return                          # driven in-process with another stdout: leave it
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.__stdout__.fileno())
+        os.close(devnull)
 
 
-def _main(argv: list[str]) -> int:
+def _main(argv: list[str], flush: bool = False) -> int:
     try:
         try:
             args = build_parser().parse_args(argv)
         except SystemExit as e:  # --help, --version
-            return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
-        return args.func(args)
+            code = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+        else:
+            code = args.func(args)
+        if flush:
+            sys.stdout.flush()
+        return code
+    except _StdoutError as e:
+        _silence_stdout()
+        return _fail(f"contin: cannot write to standard output: {e.strerror or e}",
+                     EXIT_BAD_INPUT)
     except KeyboardInterrupt:
         return _fail(_SIGNAL.word(), _SIGNAL.code())
     except _ArgumentError as e:
@@ -1032,22 +1066,8 @@ def _main(argv: list[str]) -> int:
         # the reader of stdout went away (e.g. `| head`): not an error of ours
         _silence_stdout()
         return 141  # 128 + SIGPIPE, as a shell reports it
-    except OSError as e:
-        if e.errno is not None and getattr(e, "filename", None) is None and _is_stdout_error():
-            _silence_stdout()
-            return _fail(f"contin: cannot write to standard output: {e.strerror or e}",
-                         EXIT_BAD_INPUT)
-        return _internal(e)
     except Exception as e:
         return _internal(e)
-
-
-def _is_stdout_error() -> bool:
-    try:
-        sys.stdout.flush()
-    except OSError:
-        return True
-    return False
 
 
 def _internal(e: Exception) -> int:

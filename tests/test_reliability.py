@@ -477,7 +477,7 @@ def test_branch_seeded_between_stops_after_ctrl_c(failing):
     assert fn.calls - fn.ok <= 5, b.stop_reason       # the other direction was not traced
 
 
-def _interrupt(argv, cpu: float, presses: int = 1):
+def _interrupt(argv, cpu: float, presses: int = 1, sig=signal.SIGINT):
     """Run the script; once it has used ``cpu`` CPU seconds press Ctrl-C ``presses`` times
     (0.2 s apart).  If it is still running 60 s later (CasADi has been seen to swallow a
     SIGINT that lands inside its calls), press twice more: the third Ctrl-C stops it."""
@@ -489,13 +489,13 @@ def _interrupt(argv, cpu: float, presses: int = 1):
         time.sleep(0.02)
     for k in range(presses):
         if p.poll() is None:
-            p.send_signal(signal.SIGINT)
+            p.send_signal(sig)
             time.sleep(0.2)
     try:
         p.wait(timeout=60)
     except subprocess.TimeoutExpired:
         for _ in range(2):
-            p.send_signal(signal.SIGINT)
+            p.send_signal(sig)
             time.sleep(0.5)
         try:
             p.wait(timeout=60)
@@ -534,6 +534,52 @@ def test_script_ctrl_c_writes_partial_and_exits_130(tmp_path, command, ext, pres
     assert err == f"interrupted: wrote {n} points to {out}\n"
     assert n >= 10 and bs[-1].interrupted and "interrupted at" in bs[-1].stop_reason
     assert _listing(tmp_path) == [out.name]
+
+
+SIGNAL_CASES = [(signal.SIGTERM, 143, "terminated (SIGTERM)", "json", 0),
+                (signal.SIGHUP, 129, "hung up (SIGHUP)", "csv", 0),
+                (signal.SIGTERM, 143, "terminated (SIGTERM)", "csv", 1)]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to time the signal")
+@pytest.mark.parametrize("sig, code, word, ext, case", SIGNAL_CASES,
+                         ids=["SIGTERM-branch", "SIGHUP-branch", "SIGTERM-fold-curve"])
+def test_script_sigterm_sighup_write_partial(tmp_path, sig, code, word, ext, case):
+    """What batch schedulers send (SIGTERM at the time limit, SIGHUP when the session
+    ends) is handled like Ctrl-C: the partial result written, one line, exit 128 + signal."""
+    out = tmp_path / f"partial.{ext}"
+    argv = SCRIPT_CASES[case][0] + ["--max-step", "1e-6", "--max-points", "100000", "--out", out]
+    for cpu in (2.0, 3.0):
+        got, stdout, err = _interrupt(argv, cpu, 1, sig)
+        if err != f"{word}\n":
+            break
+    assert got == code, err
+    assert stdout == ""
+    bs = load_branches(out)
+    n = sum(len(b) for b in bs)
+    assert err == f"{word}: wrote {n} points to {out}\n"
+    assert n >= 10 and bs[-1].interrupted
+    assert _listing(tmp_path) == [out.name]
+
+
+def test_signal_before_the_computation_exits_with_its_code(tmp_path):
+    """A SIGTERM during start-up (nothing computed yet): one line, exit 143, no file."""
+    from contin import cli
+    import threading
+
+    def later():
+        time.sleep(0.3)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    t = threading.Thread(target=later)
+    t.start()
+    try:
+        code = cli.main(["branch", "drillstring", "--param", "Omega2", "--from", "4", "--to", "5",
+                         "--object", "stick-slip", "--max-step", "1e-6", "--max-points", "100000"])
+    finally:
+        t.join()
+    assert code == 143
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL     # restored after main
 
 
 # ====================================================================== determinism
