@@ -315,7 +315,7 @@ class Branch:
             raise IndexError(f"orbit: point {i} does not exist (the branch has {n} points)")
         i = int(i) % n
         if model is not None:
-            check_model(self, model)
+            check_model(self, model, points=[i])
         prob = self._problem
         if prob is None or integration is not None or (model is not None and prob.model is not model):
             if model is None:
@@ -328,6 +328,7 @@ class Branch:
                     f"model {model.name} has {', '.join(prob.unknown_names)}: another version of the model")
         # the problem takes the parameters in the model's order (a CSV stores the free ones first)
         order = [self.parameter_names.index(n) for n in prob.model.parameters]
+        check_solution(self, i, prob)
         X, t, *_ = prob.batch_pointdata(self.U[i:i + 1], self.P[i:i + 1][:, order])
         out = []
         c = 0
@@ -481,7 +482,8 @@ class Branch:
         r0 = body[0]
         free = r0["free"].split()
         present = [h for h in head if all(r.get(h, "") != "" for r in body)]
-        pnames = [h for h in present[: head.index("stable")] if not h.startswith("s:")]
+        keep = set(present)
+        pnames = [h for h in head[: head.index("stable")] if h in keep and not h.startswith("s:")]
         snames = [h for h in present if h.startswith("s:")]
         iu = [h for h in present if h.startswith("u:")]
         nm = len([h for h in present if h.startswith("multiplier") and h.endswith("_re")])
@@ -565,21 +567,30 @@ class Branch:
         atomic_write(path, text)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "Branch":
+    def load(cls, path: str | os.PathLike, model=None) -> "Branch":
         """Read a branch written by :meth:`save` (of a CSV holding several: the first).
+
+        The branch is checked against its model: ``model`` if given, else the built-in
+        model of its name (``contin.models``) where there is one: the name, the variant
+        (convention), the parameter names, and every point's parameter values against
+        the allowed ranges and the model's conditions.  The stored solution itself is
+        re-evaluated (its residual) by :meth:`orbit`.
 
         Raises
         ------
         FileFormatError
-            The file is missing or unreadable, not a branch file, truncated or corrupt
-            (the message starts with the file's name).
+            The file is missing or unreadable, not a branch file, truncated or corrupt,
+            or inconsistent with its model (the message starts with the file's name).
         """
         path = Path(path)
         suffix, text = _read(path)
         with _naming(path):
             if suffix == ".json":
-                return cls.from_dict(_json(path, text))
-            return cls.from_csv(text)[0]
+                b = cls.from_dict(_json(path, text))
+            else:
+                b = cls.from_csv(text)[0]
+            _check_loaded(b, model)
+            return b
 
 
 def _read(path: Path) -> tuple[str, str]:
@@ -594,6 +605,7 @@ def _read(path: Path) -> tuple[str, str]:
     except UnicodeDecodeError as e:
         raise FileFormatError(f"branch file {path} is not text (byte {e.start} is not UTF-8): "
                               f"not a contin branch file") from None
+    text = text.removeprefix("\ufeff")    # a byte-order mark, as spreadsheets write one
     if not text.strip():
         raise FileFormatError(f"branch file {path} is empty")
     return suffix, text
@@ -602,6 +614,9 @@ def _read(path: Path) -> tuple[str, str]:
 def _json(path: Path, text: str) -> Any:
     try:
         return json.loads(text)
+    except RecursionError:
+        raise FileFormatError(f"branch file {path} is not a contin branch file (its JSON is "
+                              f"nested too deeply)") from None
     except json.JSONDecodeError as e:
         raise FileFormatError(f"branch file {path} is not valid JSON ({e.msg} at line {e.lineno}"
                               f"{', the file may be truncated' if e.pos >= len(text.rstrip()) else ''})") from None
@@ -625,6 +640,7 @@ class _naming:
 def branches_to_csv(branches: list[Branch]) -> str:
     """Several branches in one CSV: the union of their columns, blank where a column
     does not apply; each branch's first row carries its stop reason."""
+    branches = _branch_list(branches, "branches_to_csv")
     header: list[str] = []
     allrows: list[dict[str, str]] = []
     for b in branches:
@@ -651,8 +667,9 @@ def branches_to_csv(branches: list[Branch]) -> str:
     return buf.getvalue()
 
 
-def load_branches(path: str | os.PathLike) -> list[Branch]:
-    """All branches in a file written by :func:`save_branches` or :meth:`Branch.save`.
+def load_branches(path: str | os.PathLike, model=None) -> list[Branch]:
+    """All branches in a file written by :func:`save_branches` or :meth:`Branch.save`,
+    each checked against its model as :meth:`Branch.load` does.
 
     Raises
     ------
@@ -661,6 +678,18 @@ def load_branches(path: str | os.PathLike) -> list[Branch]:
         (the message starts with the file's name).
     """
     path = Path(path)
+    with _naming(path):
+        out = _load_all(path)
+        for k, b in enumerate(out):
+            try:
+                _check_loaded(b, model)
+            except FileFormatError as e:
+                raise FileFormatError(f"branch {k + 1} of {len(out)}: {e}" if len(out) > 1
+                                      else str(e)) from None
+        return out
+
+
+def _load_all(path: Path) -> list[Branch]:
     suffix, text = _read(path)
     with _naming(path):
         if suffix == ".csv":
@@ -684,12 +713,38 @@ def load_branches(path: str | os.PathLike) -> list[Branch]:
 
 def branches_to_json(branches: list[Branch]) -> str:
     """Several branches as the text of a JSON file (format ``contin-branches``)."""
+    branches = _branch_list(branches, "branches_to_json")
     return json.dumps({"format": MULTI_FORMAT, "version": VERSION,
                        "branches": [b.to_dict() for b in branches]}, indent=1) + "\n"
 
 
+def _branch_list(branches: Any, caller: str) -> list[Branch]:
+    """``branches`` as a list of Branch, or a TypeError that says what to pass."""
+    if isinstance(branches, Branch):
+        raise TypeError(f"{caller} takes a list of branches, got one Branch: pass [branch] "
+                        f"(or use branch.save(path))")
+    if isinstance(branches, dict):
+        raise TypeError(f"{caller} takes a list of branches, got a dict (as follow() returns): "
+                        f"pass list(branches.values())")
+    if isinstance(branches, (str, bytes, os.PathLike)):
+        raise TypeError(f"{caller}(branches, path): the branches come first, got "
+                        f"{type(branches).__name__} {branches!r}")
+    try:
+        out = list(branches)
+    except TypeError:
+        raise TypeError(f"{caller} takes a list of branches, got {type(branches).__name__}") from None
+    bad = [type(b).__name__ for b in out if not isinstance(b, Branch)]
+    if bad:
+        raise TypeError(f"{caller} takes a list of Branch objects, got a list holding {bad[0]}")
+    return out
+
+
 def save_branches(branches: list[Branch], path: str | os.PathLike) -> None:
     """Write several branches to one file (JSON: a list; CSV: stacked rows), atomically."""
+    branches = _branch_list(branches, "save_branches")
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"save_branches: path must be a file name (str or Path), got "
+                        f"{type(path).__name__}")
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".json":
@@ -713,14 +768,17 @@ def _csv_writable(branches: list[Branch], path: Path) -> None:
                                   f"(a CSV cannot hold it; use .json)")
 
 
-def check_model(branch: Branch, model) -> None:
+def check_model(branch: Branch, model, points=None) -> None:
     """Refuse to rebuild a branch with a model other than the one that computed it.
+
+    ``points``: the rows whose parameter values are checked against the model's ranges
+    and conditions (default: all).
 
     Raises
     ------
     FileFormatError
         Another model name or variant (e.g. the other sign convention), other parameters,
-        or no object of the branch's name.
+        no object of the branch's name, or a point outside the model's ranges or conditions.
     """
     if branch.model != model.name or branch.variant != model.variant:
         raise FileFormatError(
@@ -733,3 +791,88 @@ def check_model(branch: Branch, model) -> None:
     if branch.object not in model.objects:
         raise FileFormatError(f"branch is of object {branch.object!r}, which model {model.name} "
                               f"does not declare (known: {', '.join(model.objects)})")
+    from .errors import ParameterError
+    rows = range(len(branch)) if points is None else points
+    for i in rows:
+        try:
+            model.validate(branch.parameters_at(i))
+        except ParameterError as e:
+            raise FileFormatError(f"point {i} of the branch is not admissible for model "
+                                  f"{model.name} ({model.variant or 'default'}): {e}") from None
+
+
+#: the residual a stored solution may have, relative to its size (accepted points have
+#: 1e-11 or less; an edited value leaves O(1))
+RESIDUAL_TOL = 1e-6
+
+
+def check_solution(branch: Branch, i: int, prob) -> None:
+    """Re-evaluate the residual of point ``i`` with the problem's kernel: a stored solution
+    that is not one (an edited file: a changed value, variant or parameter order) is refused.
+
+    Raises
+    ------
+    FileFormatError
+        The residual is above :data:`RESIDUAL_TOL` times the size of the unknowns.
+    """
+    from .compiled import Evaluator
+    model = prob.model
+    order = [branch.parameter_names.index(n) for n in model.parameters]
+    free = tuple(model.index(f) for f in branch.free[:1])
+    u, p = branch.U[i], branch.P[i][order]
+    try:
+        r = Evaluator(prob.kernel(free))(u, p)[:prob.n]
+    except (RuntimeError, ValueError) as e:
+        raise FileFormatError(f"point {i} of the branch cannot be evaluated with model "
+                              f"{model.name}: {e}") from None
+    size = float(np.max(np.abs(u), initial=0.0))
+    err = float(np.max(np.abs(r), initial=0.0)) if np.all(np.isfinite(r)) else math.inf
+    if not err <= RESIDUAL_TOL * (1.0 + size):
+        raise FileFormatError(
+            f"point {i} of the branch is not a solution of {branch.object} for model "
+            f"{model.name} ({model.variant or 'default'}): residual {err:.3g} (at most "
+            f"{RESIDUAL_TOL * (1.0 + size):.3g}); the file was edited or belongs to another "
+            f"version of the model")
+
+
+_BUILTIN_NAMES: dict[str, str] | None = None
+
+
+def _builtin_for(name: str):
+    """The factory of the built-in model whose models are named ``name`` (None if none)."""
+    global _BUILTIN_NAMES
+    try:
+        from .models import BUILTIN, factory
+    except ImportError:                       # no registry: the first model only
+        if name != "drillstring":
+            return None
+        from .models import drillstring
+
+        def make(convention=None, **values):
+            kw = {} if convention is None else {"convention": convention}
+            return drillstring.pendulum(**kw, **values)
+        return make
+    if _BUILTIN_NAMES is None:
+        names = {}
+        for cli_name in BUILTIN:
+            try:
+                names[factory(cli_name)().name] = cli_name
+            except Exception:                 # a model that cannot be built is not used
+                continue
+        _BUILTIN_NAMES = names
+    return factory(_BUILTIN_NAMES[name]) if name in _BUILTIN_NAMES else None
+
+
+def _check_loaded(branch: Branch, model) -> None:
+    """On load: the branch against ``model``, or against the built-in model of its name."""
+    from .errors import ParameterError
+    if model is None:
+        make = _builtin_for(branch.model)
+        if make is None:
+            return
+        try:
+            model = make(convention=branch.variant) if branch.variant else make()
+        except ParameterError as e:
+            raise FileFormatError(f"branch names variant {branch.variant!r} of model "
+                                  f"{branch.model}, which it does not have ({e})") from None
+    check_model(branch, model)
