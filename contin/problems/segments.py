@@ -1,0 +1,306 @@
+"""Parts problems are composed from: one shooting segment of a mode, and what it watches.
+
+A segment is the flow of one mode from ``x0`` over an unknown time ``T``,
+integrated with its own :class:`~contin.flow.SegmentPlan`.  It provides
+
+* its macro-step states (the last one is the end state) and its error estimate,
+* its *watches*: every surface through which its mode can be left (the mode's
+  exits, the segment's own exit among them) and every condition the mode declares
+  must hold (``holds``).  Each is a signed value ``s`` that must stay positive in
+  the segment's interior; its values and time derivatives at the macro-step nodes
+  are returned to the continuation, which takes the minimum of their cubic Hermite
+  interpolant after every step (:func:`interior_minimum`) and locates the first
+  touching of zero (:func:`touching`).
+
+Segment labels: the mode's name where the mode appears once in a signature, else
+``mode.k`` for its k-th occurrence (:func:`segment_labels`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..flow import EXACT, IntegrationOptions, SegmentPlan, is_constant, segment_flow
+from ..model import HybridModel
+
+
+def segment_labels(modes: Sequence[str]) -> list[str]:
+    """``["slip", "stick"]`` stays; ``["free", "free"]`` becomes ``["free.1", "free.2"]``."""
+    count = Counter(modes)
+    seen: Counter = Counter()
+    out = []
+    for m in modes:
+        seen[m] += 1
+        out.append(m if count[m] == 1 else f"{m}.{seen[m]}")
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Watch:
+    """A value that must stay positive inside segment ``segment``.
+
+    ``kind`` is ``"surface"`` (``-direction * guard`` of an exit surface of the mode)
+    or ``"condition"`` (a ``holds`` expression of the mode).  ``own_exit`` marks the
+    segment's own exit surface, which the segment reaches at its end (its last
+    interval is left to the exit's transversality monitor).
+    """
+
+    segment: int
+    segment_label: str
+    name: str
+    label: str
+    kind: str
+    own_exit: bool
+
+    @property
+    def message(self) -> str:
+        what = f"surface {self.name}" if self.kind == "surface" else f"condition {self.name}"
+        return f"the orbit touches {what} inside segment {self.segment_label}"
+
+
+@dataclasses.dataclass
+class Segment:
+    """The symbolic parts of one segment (see the module docstring)."""
+
+    index: int
+    label: str
+    mode: str
+    nodes: list[ca.SX]
+    error: ca.SX
+    watches: list[Watch]
+    watch_values: list[tuple[ca.SX, ca.SX]]     # per watch: (values, rates) at the nodes, rows
+    watch_exprs: list[ca.SX]                    # per watch: its signed value in the model's states
+
+    @property
+    def end(self) -> ca.SX:
+        return self.nodes[-1]
+
+
+def watched(model: HybridModel, mode: str, exit: str | None, index: int,
+            label: str) -> list[tuple[Watch, ca.SX]]:
+    """The watches of a segment of ``mode`` ending on ``exit`` and their signed values
+    as expressions of the model's states."""
+    out = []
+    for tr in model.exits(mode):
+        s = model.surfaces[tr.surface]
+        out.append((Watch(index, label, s.name, s.tangency_label, "surface", tr.surface == exit),
+                    -s.direction * s.guard))
+    for name, expr in model.modes[mode].holds:
+        out.append((Watch(index, label, name, name, "condition", False), expr))
+    return out
+
+
+def build_segment(model: HybridModel, mode: str, exit: str | None, x0: ca.SX, T: ca.SX,
+                  p: ca.SX, opts: IntegrationOptions, plan: SegmentPlan, index: int,
+                  label: str) -> Segment:
+    """Flow, error estimate and watches of one segment."""
+    f = model.vector_field(mode)
+    field = lambda x, q, f=f: f(x, q)
+    nodes, err = segment_flow(field, x0, T, p, opts, plan)
+    values, watches, exprs = [], [], []
+    for w, expr in watched(model, mode, exit, index, label):
+        watches.append(w)
+        exprs.append(expr)
+        values.append(sampled(model, mode, expr, nodes, p))
+    return Segment(index, label, mode, nodes, err, watches, values, exprs)
+
+
+def sampled(model: HybridModel, mode: str, expr: ca.SX, states: list[ca.SX],
+            p: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """Rows of ``expr`` and its rate along the flow of ``mode`` at ``states``."""
+    fn = ca.Function("w", [model.x, model.psym],
+                     [expr, ca.jtimes(expr, model.x, model.modes[mode].field)])
+    vals, rates = zip(*[fn(q, p) for q in states])
+    return ca.horzcat(*vals), ca.horzcat(*rates)
+
+
+def plan_scheme(model: HybridModel, mode: str, plan: SegmentPlan) -> SegmentPlan:
+    """A constant vector field is integrated exactly, whatever was planned."""
+    n, m = len(model.state_names), len(model.parameters)
+    f = model.vector_field(mode)
+    if is_constant(lambda x, q: f(x, q), n, m):
+        return SegmentPlan(plan.steps, EXACT)
+    return plan
+
+
+def interior_minimum(t: np.ndarray, s: np.ndarray, sd: np.ndarray,
+                     own_exit: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Minimum over the interior of a segment of the cubic Hermite interpolant of the
+    node values ``s`` and rates ``sd`` (last axis: nodes at times ``t``), and where it is.
+
+    The end nodes are excluded (a segment starts or ends on its surfaces); for the
+    segment's own exit the last interval is too (a tangential arrival there is the
+    exit's transversality monitor, not an interior touching).
+    """
+    t, s, sd = (np.asarray(a, float) for a in np.broadcast_arrays(t, s, sd))
+    n = s.shape[-1]
+    best = np.full(s.shape[:-1], np.inf)
+    where = np.full(s.shape[:-1], np.nan)
+    if n > 2:
+        inner = s[..., 1:-1]
+        j = np.argmin(inner, axis=-1)
+        best = np.take_along_axis(inner, j[..., None], -1)[..., 0]
+        where = np.take_along_axis(t[..., 1:-1], j[..., None], -1)[..., 0]
+    last = n - 2 if own_exit else n - 1          # intervals [0, last)
+    if last <= 0:
+        return best, where
+    t0, t1 = t[..., :last], t[..., 1:last + 1]
+    h = t1 - t0
+    g0, g1 = s[..., :last], s[..., 1:last + 1]
+    m0, m1 = sd[..., :last] * h, sd[..., 1:last + 1] * h
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
+        b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
+        c = m0
+        disc = b * b - 4 * a * c
+        sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+        r = np.stack([(-b + sq) / (2 * a), (-b - sq) / (2 * a), np.where(a == 0, -c / b, np.nan)])
+        ok = np.isfinite(r) & (r > 1e-9) & (r < 1 - 1e-9) & (h > 0)
+        r = np.where(ok, r, 0.5)
+        v = ((2 * r**3 - 3 * r**2 + 1) * g0 + (r**3 - 2 * r**2 + r) * m0
+             + (-2 * r**3 + 3 * r**2) * g1 + (r**3 - r**2) * m1)
+        v = np.where(ok, v, np.inf)
+        tt = t0 + r * h
+    v = np.moveaxis(v, 0, -2).reshape(*v.shape[1:-1], -1)       # (..., 3 * intervals)
+    tt = np.moveaxis(np.broadcast_to(tt, r.shape), 0, -2).reshape(v.shape)
+    if v.shape[-1]:
+        j = np.argmin(v, axis=-1)
+        vm = np.take_along_axis(v, j[..., None], -1)[..., 0]
+        tm = np.take_along_axis(tt, j[..., None], -1)[..., 0]
+        better = vm < best
+        best = np.where(better, vm, best)
+        where = np.where(better, tm, where)
+    return best, where
+
+
+def _interval_minimum(h: float, g0: float, g1: float, d0: float, d1: float) -> float:
+    """Smallest value of the cubic Hermite interpolant at its interior critical points on
+    an interval (inf if it has none there)."""
+    m0, m1 = d0 * h, d1 * h
+    a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
+    b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
+    c = m0
+    roots = []
+    if a != 0:
+        disc = b * b - 4 * a * c
+        if disc >= 0:
+            q = math.sqrt(disc)
+            roots = [(-b + q) / (2 * a), (-b - q) / (2 * a)]
+    elif b != 0:
+        roots = [-c / b]
+    best = math.inf
+    for r in roots:
+        if 1e-9 < r < 1 - 1e-9:
+            v = ((2 * r**3 - 3 * r**2 + 1) * g0 + (r**3 - 2 * r**2 + r) * m0
+                 + (-2 * r**3 + 3 * r**2) * g1 + (r**3 - r**2) * m1)
+            best = min(best, v)
+    return best
+
+
+def lower_bound(t: np.ndarray, s: np.ndarray, sd: np.ndarray, own_exit: bool) -> float:
+    """A lower bound of :func:`interior_minimum` for one segment's nodes, cheap where the
+    watch is far from zero: the interior nodes' values, the exact minimum on the intervals
+    next to an end node (where a segment starts or ends on the surface), and on the other
+    intervals ``min(s0, s1) - 4/27 h (|s0'| + |s1'|)``, below which the cubic Hermite
+    interpolant never falls."""
+    n = s.shape[0]
+    last = n - 2 if own_exit else n - 1            # intervals [0, last)
+    if last <= 0:
+        return math.inf
+    inner = float(np.min(s[1:n - 1], initial=math.inf))
+    h = np.diff(t[:last + 1])
+    ends = {0} | ({last - 1} if not own_exit else set())
+    best = inner
+    for k in ends:
+        best = min(best, _interval_minimum(float(h[k]), float(s[k]), float(s[k + 1]),
+                                           float(sd[k]), float(sd[k + 1])))
+    if last > 2 or (last == 2 and own_exit):
+        lo = 1
+        hi = last - 1 if not own_exit else last
+        if hi > lo:
+            mid = np.minimum(s[lo:hi], s[lo + 1:hi + 1]) - (4.0 / 27.0) * h[lo:hi] * (
+                np.abs(sd[lo:hi]) + np.abs(sd[lo + 1:hi + 1]))
+            best = min(best, float(mid.min()))
+    return best
+
+
+def _interval_minimum_sx(h, g0, g1, d0, d1) -> ca.SX:
+    """:func:`_interval_minimum` as a CasADi expression (evaluated, never differentiated)."""
+    m0, m1 = d0 * h, d1 * h
+    a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
+    b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
+    c = m0
+    disc = b * b - 4 * a * c
+    sq = ca.sqrt(ca.fmax(disc, 0))
+    nz = ca.fabs(a) > 0
+    a_ = ca.if_else(nz, a, 1)
+    b_ = ca.if_else(ca.fabs(b) > 0, b, 1)
+    best = ca.SX(np.inf)
+    for r, ok in (((-b + sq) / (2 * a_), ca.logic_and(nz, disc >= 0)),
+                  ((-b - sq) / (2 * a_), ca.logic_and(nz, disc >= 0)),
+                  (-c / b_, ca.logic_and(ca.logic_not(nz), ca.fabs(b) > 0))):
+        valid = ca.logic_and(ok, ca.logic_and(r > 1e-9, r < 1 - 1e-9))
+        rs = ca.if_else(valid, r, 0.5)
+        v = ((2 * rs**3 - 3 * rs**2 + 1) * g0 + (rs**3 - 2 * rs**2 + rs) * m0
+             + (-2 * rs**3 + 3 * rs**2) * g1 + (rs**3 - rs**2) * m1)
+        best = ca.if_else(valid, ca.fmin(best, v), best)
+    return best
+
+
+def lower_bound_sx(t: ca.SX, s: ca.SX, sd: ca.SX, own_exit: bool) -> ca.SX:
+    """:func:`lower_bound` as a CasADi expression of node rows (computed with the kernel,
+    so that the continuation's Python loop only compares numbers)."""
+    n = s.shape[1]
+    last = n - 2 if own_exit else n - 1
+    if last <= 0:
+        return ca.SX(np.inf)
+    terms = [s[j] for j in range(1, n - 1)]
+    ends = {0} | ({last - 1} if not own_exit else set())
+    for k in range(last):
+        h = t[k + 1] - t[k]
+        if k in ends:
+            terms.append(_interval_minimum_sx(h, s[k], s[k + 1], sd[k], sd[k + 1]))
+        else:
+            terms.append(ca.fmin(s[k], s[k + 1]) - (4.0 / 27.0) * h * (ca.fabs(sd[k]) + ca.fabs(sd[k + 1])))
+    return ca.mmin(ca.vertcat(*terms))
+
+
+_ENDS: dict[tuple, ca.Function] = {}
+
+
+def end_function(model: HybridModel, mode: str, opts: IntegrationOptions,
+                 plan: SegmentPlan) -> ca.Function:
+    """``(x0, T, p) -> x(T)`` of one segment integrated as ``plan`` says (cached)."""
+    key = (model.fingerprint(), mode, opts.key(), plan)
+    if key not in _ENDS:
+        x0, T = ca.SX.sym("x0", len(model.state_names)), ca.SX.sym("T")
+        f = model.vector_field(mode)
+        xs, _ = segment_flow(lambda x, q: f(x, q), x0, T, model.psym, opts, plan)
+        _ENDS[key] = ca.Function("end", [x0, T, model.psym], [xs[-1]])
+    return _ENDS[key]
+
+
+def doubling_error(model: HybridModel, mode: str, opts: IntegrationOptions, plan: SegmentPlan,
+                   x0: np.ndarray, T: float, p: np.ndarray) -> float:
+    """``|x_N(T) - x_2N(T)|_inf / (1 + |x|_inf)``: the error of the segment with ``N`` steps,
+    measured by step doubling (a check of the tableau's estimate where that may be
+    optimistic: stiff segments, whose Jacobian varies within a step)."""
+    a = np.array(end_function(model, mode, opts, plan)(x0, T, p)).ravel()
+    b = np.array(end_function(model, mode, opts, SegmentPlan(2 * plan.steps, plan.scheme))(x0, T, p)).ravel()
+    return float(np.max(np.abs(a - b)) / (1.0 + np.max(np.abs(b))))
+
+
+def touching(model: HybridModel, seg_mode: str, expr: ca.SX, x0: ca.SX, tau: ca.SX, p: ca.SX,
+             opts: IntegrationOptions, plan: SegmentPlan) -> ca.SX:
+    """``[s, ds/dt]`` at time ``tau`` of a segment from ``x0`` (integrated with the
+    segment's plan over ``[0, tau]``): both vanish where the orbit touches ``s = 0``."""
+    f = model.vector_field(seg_mode)
+    xs, _ = segment_flow(lambda x, q: f(x, q), x0, tau, p, opts, plan)
+    fn = ca.Function("s", [model.x, model.psym],
+                     [ca.vertcat(expr, ca.jtimes(expr, model.x, model.modes[seg_mode].field))])
+    return fn(xs[-1], p)
