@@ -8,6 +8,10 @@ the computations misses the cache instead of reusing stale numbers.
 
 Location: ``--cache DIR``, else ``$CONTIN_FIGURES_CACHE``, else
 ``$XDG_CACHE_HOME/contin-figures`` (``~/.cache/contin-figures``).
+
+Each file starts with a format line and the SHA-256 of the pickle that follows; a file
+whose checksum does not match (truncated, overwritten, zeroed) is never unpickled: it
+is removed with one line on stderr and recomputed.
 """
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ import functools
 import hashlib
 import os
 import pickle
+import sys
 import tempfile
 from pathlib import Path
 
@@ -65,25 +70,52 @@ def cached(fn):
         text = repr((fn.__name__, args, sorted(kwargs.items()), source_hash()))
         key = hashlib.sha256(text.encode()).hexdigest()[:24]
         path = directory / f"{fn.__name__}-{key}.pkl"
-        try:
-            with open(path, "rb") as fh:
-                value = pickle.load(fh)
+        found = _read(path)
+        if found is not None:
             _STATE["hits"] += 1
-            return value
-        except (OSError, pickle.PickleError, EOFError, AttributeError, ValueError):
-            pass
+            return found[0]
         value = fn(*args, **kwargs)
         _STATE["misses"] += 1
         try:
             directory.mkdir(parents=True, exist_ok=True)
+            payload = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
             fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
             with os.fdopen(fd, "wb") as fh:
-                pickle.dump(value, fh, protocol=pickle.HIGHEST_PROTOCOL)
+                fh.write(MAGIC + hashlib.sha256(payload).hexdigest().encode() + b"\n" + payload)
             os.replace(tmp, path)
         except OSError:
             pass          # a read-only cache must not stop the figures
         return value
     return wrapper
+
+
+#: first line of a cached result; the second is the SHA-256 of the pickle that follows
+MAGIC = b"contin-figures-cache 1\n"
+
+
+def _read(path: Path):
+    """``(value,)`` of a cached result whose checksum matches, else None; a damaged file
+    (wrong checksum, truncated, another format) is removed with one line on stderr and
+    recomputed by the caller."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    head, digest, payload = data[:len(MAGIC)], data[len(MAGIC):len(MAGIC) + 64], data[len(MAGIC) + 65:]
+    if head == MAGIC and hashlib.sha256(payload).hexdigest().encode() == digest:
+        try:
+            return (pickle.loads(payload),)
+        except Exception:             # a pickle of classes that changed: recompute
+            pass
+    try:
+        path.unlink()
+    except OSError:
+        pass
+    if not _STATE.get("warned"):
+        _STATE["warned"] = True
+        print(f"figures: discarded damaged cached result {path.name}; recomputing it",
+              file=sys.stderr, flush=True)
+    return None
 
 
 def stats() -> dict[str, int]:

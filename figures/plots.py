@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.patches import Patch
+from matplotlib.ticker import MultipleLocator
 
 from contin import Branch, regions
 from contin.models import drillstring
@@ -110,8 +111,8 @@ def fig2(ctx: Context) -> list[str]:
     k1 = 473.0
     phi = np.linspace(-12, 12, 481)
     fig, axs = plt.subplots(1, 2, figsize=(8.2, 3.4), layout="constrained")
-    styles = [(0.0, "-", "linear, $k_2 = 0$"), (0.9, (0, (5, 2.5)), "hardening, $k_2 = 0.9$ N m"),
-              (-0.2, (0, (6, 2, 1.5, 2)), "softening, $k_2 = -0.2$ N m")]
+    styles = [(0.0, "-", "linear, $k_2 = 0$"), (0.9, (0, (5, 2.5)), "hardening, $k_2 = 0.9$ N m/rad$^3$"),
+              (-0.2, (0, (6, 2, 1.5, 2)), "softening, $k_2 = -0.2$ N m/rad$^3$")]
     for k2, ls, lab in styles:
         T = drillstring.spring_torque(phi, k1, k2)
         V = k1 * phi ** 2 / 2 + k2 * phi ** 4 / 4
@@ -125,7 +126,7 @@ def fig2(ctx: Context) -> list[str]:
     for ax in axs:
         ax.set_xlabel(r"twist $\phi$ (rad)")
         ax.set_xlim(phi[0], phi[-1])
-    _panel_title(axs[0], "a", r"$V = k_1\phi^2/2 + k_2\phi^4/4$, $k_1$ = 473 N m")
+    _panel_title(axs[0], "a", r"$V = k_1\phi^2/2 + k_2\phi^4/4$, $k_1$ = 473 N m/rad")
     _panel_title(axs[1], "b", r"$T = k_1\phi + k_2\phi^3$")
     axs[0].legend(loc="upper center")
     return save(fig, ctx.out, "fig2", ctx.formats)
@@ -158,7 +159,7 @@ def fig4(ctx: Context) -> list[str]:
     fig, axs = plt.subplots(1, 2, figsize=(8.6, 3.9), layout="constrained", sharey=True)
     for ax, om, L in zip(axs, (4.6, om_k), "ab"):
         bs = k1_branches(ctx, om)
-        _bif(ax, bs, "bit_speed", r"fold $k_1^*$ = {value:.2f} N m", (36, -44))
+        _bif(ax, bs, "bit_speed", r"fold $k_1^*$ = {value:.2f} N m/rad", (36, -44))
         for k1 in (405.0, 600.0):
             ax.axvline(k1, color="0.5", lw=0.8, ls=(0, (1, 2)))
             ax.text(k1, 0.97, f" {k1:g}", transform=ax.get_xaxis_transform(), fontsize=7.5,
@@ -440,8 +441,8 @@ def _fig7(ctx: Context, conv: str) -> list[str]:
             ax.set_xlabel(PARAM_LABEL["Omega2"])
         row[2].set_xlabel(PARAM_LABEL["Omega2"])
         kind = "softening" if k2 < 0 else "hardening"
-        _panel_title(row[0], L[0], rf"$k_2$ = {k2:g} N m ({kind}): bit speed")
-        _panel_title(row[1], L[1], rf"$k_2$ = {k2:g} N m: twist")
+        _panel_title(row[0], L[0], rf"$k_2$ = {k2:g} N m/rad$^3$ ({kind}): bit speed")
+        _panel_title(row[1], L[1], rf"$k_2$ = {k2:g} N m/rad$^3$: twist")
         _panel_title(row[2], L[2], r"near the fold (grey: $k_2$ = 0)")
         row[0].set_ylabel(SPEED_LABEL)
         row[2].set_ylabel("max " + SPEED_LABEL)
@@ -465,11 +466,17 @@ def fig7(ctx: Context) -> list[str]:
 K2_RANGE = {"printed": (-0.75, 1.5), "physical": (-0.95, 1.5)}
 
 
+#: the branches each row of Fig. 8 draws (by convention), for its legend
+FIG8_BRANCHES: dict[str, list] = {}
+
+
 def _fig8(ctx: Context, conv: str) -> list[str]:
     lo, hi = K2_RANGE[conv]
     fig, axs = plt.subplots(2, 2, figsize=(8.6, 6.8), layout="constrained", sharex=True)
+    FIG8_BRANCHES[conv] = []
     for row, om, L in zip(axs, (4.0, 6.0), ("ab", "cd")):
         bs = k2_branches(ctx, conv, om)
+        FIG8_BRANCHES[conv].append([b for bl in bs.values() for b in bl])
         _bif(row[0], bs, "bit_speed", r"fold $k_2^*$ = {value:.4f}", (10, -26))
         _bif(row[1], bs, "twist")
         for ax in row:
@@ -498,7 +505,10 @@ def _fig8(ctx: Context, conv: str) -> list[str]:
             axs[r, col].set_ylim(y0, y1)
     for ax in axs[1]:
         ax.set_xlabel(PARAM_LABEL["k2"])
-    _bottom_legend(fig, legend_handles())
+        ax.xaxis.set_major_locator(MultipleLocator(0.5))     # labels that do not overlap
+    # the fold marker in the legend only where a panel shows one
+    drawn = any(b.special_points("fold") for r in (0, 1) for b in FIG8_BRANCHES[conv][r])
+    _bottom_legend(fig, legend_handles(fold=drawn))
     fig.suptitle(rf"Fig. 8 - bifurcation diagrams in $k_2$ ({conv} convention; dotted: $k_2$ = -0.2, 0.9)",
                  fontsize=10)
     return save(fig, ctx.out, "fig8" + ("" if conv == "printed" else "_physical"), ctx.formats)

@@ -30,13 +30,14 @@ ORDER = ("stick-slip", "unstable", "fixed-point")
 
 PARAM_LABEL = {
     "Omega2": r"table speed $\Omega_2$ (rad/s)",
-    "k1": r"linear stiffness $k_1$ (N m)",
-    "k2": r"cubic stiffness $k_2$ (N m)",
-    "c1": r"damping $c_1$ (N m s)",
+    "k1": r"linear stiffness $k_1$ (N m/rad)",
+    "k2": r"cubic stiffness $k_2$ (N m/rad$^3$)",
+    "c1": r"damping $c_1$ (N m s/rad)",
     "J1": r"inertia $J_1$ (kg m$^2$)",
 }
 SYMBOL = {"Omega2": r"\Omega_2", "k1": "k_1", "k2": "k_2", "c1": "c_1", "J1": "J_1"}
-UNIT = {"Omega2": "rad/s", "k1": "N m", "k2": "N m", "c1": "N m s", "J1": r"kg m$^2$"}
+UNIT = {"Omega2": "rad/s", "k1": "N m/rad", "k2": r"N m/rad$^3$", "c1": "N m s/rad",
+        "J1": r"kg m$^2$"}
 
 
 def twist_label(conv: str) -> str:
@@ -103,8 +104,11 @@ def legend_handles(objects=ORDER, fold: bool = True, stable_unstable: bool = Tru
             h.append(Line2D([], [], color=STABLE, marker="o", ls="none", ms=6, label="fixed point (stable focus)"))
             continue
         s = st[o]
+        word = "stable" if s else "unstable"
+        # "unstable cycle (unstable)" says it twice: the state only where the name lacks it
+        label = NAME[o] if word in NAME[o].split() else f"{NAME[o]} ({word})"
         h.append(Line2D([], [], color=STABLE if s else UNSTABLE, lw=WIDTH[s], ls=LS[o],
-                        label=f"{NAME[o]} ({'stable' if s else 'unstable'})"))
+                        label=label))
     if fold:
         h.append(Line2D([], [], color=FOLD, marker="D", mfc="white", mew=1.6, ls="none", ms=6,
                         label="non-smooth fold"))

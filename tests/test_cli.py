@@ -126,7 +126,7 @@ def test_fold_not_in_range_exits_1(capsys, lo, hi):
     assert code == 1
     assert out == ""
     assert_one_line(err)
-    assert f"no fold of stick-slip in Omega2 within [{lo}, {hi}]" in err
+    assert f"special point of stick-slip in Omega2 within [{lo}, {hi}]" in err
 
 
 # ---------------------------------------------------------------------- branch
