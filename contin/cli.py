@@ -60,6 +60,7 @@ import sys
 import threading
 import time
 import traceback
+import warnings
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -780,7 +781,7 @@ def cmd_fold(args) -> int:
               + f"; period = {_fmt(point.period)} s")
     print(f"  at {others}")
     side = _side_text(getattr(point, "side", 0), args.param)
-    print(f"  {point.message}" + (f"; the {point.object} object exists {side}" if side else ""))
+    print(f"  {point.message}" + (f"; {point.object} exists {side}" if side else ""))
     return EXIT_OK
 
 
@@ -832,7 +833,7 @@ def cmd_fold_curve(args) -> int:
         print(f"  {p2}: {_fmt(float(b.min()))} .. {_fmt(float(b.max()))}")
     side = getattr(curve, "meta", {}).get("exists_side", 0)
     if side in (-1, 1):
-        print(f"  the {point.object} object exists {'below' if side < 0 else 'above'} the curve "
+        print(f"  {point.object} exists {'below' if side < 0 else 'above'} the curve "
               f"({_side_text(side, p2)})")
     print(f"  stop reason: {curve.stop_reason}")
     print(f"wrote {out}")
@@ -898,7 +899,8 @@ def cmd_cache(args) -> int:
     print(f"compiled functions: {i['folder']}")
     print(f"  {i['libraries']} compiled librar{'ies' if i['libraries'] != 1 else 'y'}, "
           f"{i['bytes'] / 1e6:.1f} MB; {i['skipped']} not compiled (too large or failed); "
-          f"{len(i['damaged'])} damaged (discarded when next used)")
+          f"{len(i['damaged'])} without a valid checksum (stale or damaged: never loaded, "
+          f"removed when next used)")
     holder = i["compiler"]
     print(f"  compiler running: pid {holder[0]}" if holder else "  no compiler running")
     print(f"  mode: CONTIN_COMPILE={compiled.mode()}")
@@ -1019,7 +1021,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     real = sys.stdout
     sys.stdout = _GuardedStdout(real)
     try:
-        with _SIGNAL.installed():
+        # a numerical warning of numpy or scipy (an overflow in a trial step of a simulation
+        # at an extreme value) is not an error: the answer, or the one error line, says it all
+        with _SIGNAL.installed(), warnings.catch_warnings():
+            if not sys.warnoptions:
+                warnings.simplefilter("ignore", RuntimeWarning)
             code = _main(argv, flush=True)
     finally:
         if isinstance(sys.stdout, _GuardedStdout):

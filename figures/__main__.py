@@ -76,7 +76,24 @@ def main(argv=None) -> int:
         done(_run("report", *args))
     print(f"{'total':8s} {time.perf_counter() - t0:7.1f} s  ({len(names) - len(failed)} of {len(names)} done"
           f"{', failed: ' + ', '.join(failed) if failed else ''})", flush=True)
+    _wait_for_compiler()
     return 1 if failed else 0
+
+
+def _wait_for_compiler() -> None:
+    """Leave no background compiler running: wait for the one the run started (bounded by
+    the compiler's own time limit); the functions it had no turn for compile next run."""
+    from contin import compiled
+    if compiled.mode() == "off":
+        return
+    d = compiled.cache_dir()
+    if compiled.slot_holder(d) is None and not compiled.pending(d):
+        return
+    t0 = time.perf_counter()
+    print("waiting for the background compiler ...", flush=True)
+    ok = compiled.wait_for_compiler(d)
+    print(f"{'compiler':8s} {time.perf_counter() - t0:7.1f} s  "
+          f"({'done' if ok else 'still running: it ends at its time limit'})", flush=True)
 
 
 if __name__ == "__main__":

@@ -264,7 +264,7 @@ def test_cache_info_and_clear(built, capsys, monkeypatch):
     assert str(cache) in out and "1 compiled librar" in out and "no compiler running" in out
     _zero_4k(so)
     assert cli.main(["cache", "info"]) == 0
-    assert "1 damaged" in capsys.readouterr().out
+    assert "1 without a valid checksum" in capsys.readouterr().out
     assert cli.main(["cache", "clear"]) == 0
     out = capsys.readouterr().out
     assert "removed" in out

@@ -356,7 +356,7 @@ def _interrupt_inside_casadi():
 def test_error_classes(capsys, monkeypatch, exc, code, text):
     from contin import continuation
     monkeypatch.delenv("CONTIN_DEBUG", raising=False)
-    monkeypatch.setattr(continuation, "locate_fold", _raiser(exc))
+    monkeypatch.setattr(continuation, "locate", _raiser(exc))
     got, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2")
     assert got == code
     assert_one_line(err)
@@ -368,7 +368,7 @@ def test_error_classes(capsys, monkeypatch, exc, code, text):
 def test_debug_reraises(capsys, monkeypatch):
     from contin import continuation
     monkeypatch.setenv("CONTIN_DEBUG", "1")
-    monkeypatch.setattr(continuation, "locate_fold", _raiser(RuntimeError("boom")))
+    monkeypatch.setattr(continuation, "locate", _raiser(RuntimeError("boom")))
     with pytest.raises(RuntimeError, match="boom"):
         cli.main(["fold", "drillstring", "--param", "Omega2"])
 

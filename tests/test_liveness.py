@@ -30,8 +30,9 @@ import pytest
 from contin.models import drillstring
 from script_helpers import contin_script
 
-#: per-case bound (s): ten times the slowest case measured
-BOUND = 60.0
+#: per-case bound (s): ten times the slowest case measured on an idle machine (the grid
+#: shares the cpus with whatever else runs)
+BOUND = 120.0
 SMALLEST = 5e-324
 
 
