@@ -766,8 +766,9 @@ def cmd_fold(args) -> int:
         d = {"model": model.name, "convention": model.variant, "param": args.param,
              "value": float(point.parameters[args.param]),
              "parameters": {k: float(v) for k, v in point.parameters.items()}}
-        if "slip" in times:             # kept from the first model's files: its segment "slip"
-            d["slip_time"] = times["slip"]
+        kept = float(getattr(point, "slip_time", math.nan))
+        if math.isfinite(kept):         # a field of the first model's files, where it applies
+            d["slip_time"] = kept
         d.update({"period": float(point.period), "object": point.object,
                   "label": point.label, "segment_times": times})
         print(json.dumps(d))
