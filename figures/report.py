@@ -445,9 +445,13 @@ def write_report(ctx: Context, path: Path) -> str:
       "The figures show what the model computes; the paper's text and its model disagree here.\n")
     sat = N["sat"]
     if sat:
+        at_saddle = abs(sat["twist_max"] - sat["saddle"]) <= 1e-3 * abs(sat["saddle"])
+        relation = ("equals the twist of the saddle of the slip field" if at_saddle else
+                    "is NOT the twist of the saddle of the slip field (the last accepted point lies "
+                    "past the connection; the claim below is then not confirmed by this run)")
         w(f"Strong softening, printed convention, Omega2 = 4: the stick-slip branch ends at k2 = {sat['k2']:.6f} "
           f"with the engine's stop reason '{sat['stop'][:120]}...'. The cycle's maximal twist there, "
-          f"{sat['twist_max']:.6f} rad, equals the twist of the saddle of the slip field ({sat['saddle']:.6f} rad, "
+          f"{sat['twist_max']:.6f} rad, {relation} ({sat['saddle']:.6f} rad, "
           f"second root of T = Tbd - c1 Omega2) and its period has grown to {sat['period']:.2f} s: the cycle ends "
           "in a connection with that saddle, not at a non-smooth fold. Beyond it the slip arc from the release "
           "point runs past the saddle and the twist grows without bound. Fig. 8 (printed) therefore stops at "
