@@ -36,9 +36,10 @@ any case.
 On a terminal, long commands show what they are computing on one updating line of
 stderr (``--quiet`` turns it off; nothing is shown when stderr is not a terminal).
 
-Extra subcommands (e.g. ``contin sweep``) are registered through :data:`COMMANDS`:
-a module appends :class:`Command` entries, or a module listed in :data:`PLUGINS`
-(imported when the parser is built, skipped if absent) defines ``COMMANDS``.
+Extra subcommands (``contin sweep``, ``contin basins``) are registered through
+:data:`COMMANDS` (a module appends :class:`Command` entries) or by a module listed in
+:data:`PLUGINS` (imported when the parser is built, skipped if absent), which defines
+``register(subparsers)`` or ``COMMANDS``.
 
 :func:`main` takes ``argv`` and returns the exit code, so the CLI can be
 driven in-process (tests, scripts).
@@ -62,6 +63,7 @@ import time
 import traceback
 import warnings
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Callable, Sequence
 
 from . import __version__
@@ -98,17 +100,22 @@ COMMANDS: list[Command] = []
 PLUGINS = ("contin.cli_sweep",)
 
 
-def _extra_commands() -> list[Command]:
-    out = list(COMMANDS)
+def _plugins() -> list:
+    """The modules of :data:`PLUGINS` that are present (each defines ``register(subparsers)``
+    or ``COMMANDS``)."""
+    out = []
     for name in PLUGINS:
         try:
-            mod = importlib.import_module(name)
+            out.append(importlib.import_module(name))
         except ModuleNotFoundError as e:
             if e.name != name:
                 raise
-            continue
-        out += list(getattr(mod, "COMMANDS", []))
     return out
+
+
+def _extra_commands() -> list[Command]:
+    """Every :class:`Command` registered in-process or by a plugin's ``COMMANDS``."""
+    return list(COMMANDS) + [c for m in _plugins() for c in getattr(m, "COMMANDS", [])]
 
 
 # ---------------------------------------------------------------------- models
@@ -143,6 +150,25 @@ def _factory(name: str) -> Callable:
             return _drillstring_fallback
         raise KeyError(name) from None
     return factory(name)
+
+
+class _Models(Mapping):
+    """CLI name -> factory of every built-in model (``MODELS["drillstring"](convention=...,
+    **values)``); a view of ``contin.models`` (kept under its former name for plugins)."""
+
+    def __getitem__(self, name: str) -> Callable:
+        if name not in builtin_models():
+            raise KeyError(name)
+        return _factory(name)
+
+    def __iter__(self):
+        return iter(builtin_models())
+
+    def __len__(self) -> int:
+        return len(builtin_models())
+
+
+MODELS = _Models()
 
 
 def _module(name: str):
@@ -420,10 +446,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=("info", "clear"))
     p.set_defaults(func=cmd_cache)
 
-    for c in _extra_commands():
+    for c in COMMANDS:
         p = sub.add_parser(c.name, help=c.help)
         c.add_arguments(p)
         p.set_defaults(func=c.run)
+    for module in _plugins():           # contin sweep, contin basins (contin.cli_sweep)
+        if hasattr(module, "register"):
+            module.register(sub)
+        for c in getattr(module, "COMMANDS", []):
+            p = sub.add_parser(c.name, help=c.help)
+            c.add_arguments(p)
+            p.set_defaults(func=c.run)
     return parser
 
 

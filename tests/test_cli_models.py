@@ -216,14 +216,21 @@ def test_extra_commands_are_registered(capsys, monkeypatch):
         print("swept")
         return 0
 
-    monkeypatch.setattr(cli, "COMMANDS", [cli.Command("sweep", "a test command", add, work)])
-    code, out, err = run(capsys, "sweep", "drillstring", "--param", "Omega2", "--set", "k2=0.5")
+    monkeypatch.setattr(cli, "COMMANDS", [cli.Command("demo", "a test command", add, work)])
+    code, out, err = run(capsys, "demo", "drillstring", "--param", "Omega2", "--set", "k2=0.5")
     assert code == 0 and out == "swept\n", err
     assert seen == {"model": "drillstring", "sets": {"k2": 0.5}, "param": "Omega2"}
-    code, out, err = run(capsys, "sweep", "drillstring")
+    code, out, err = run(capsys, "demo", "drillstring")
     assert code == 2 and "the following arguments are required: --param" in err
 
 
-def test_plugin_module_is_optional(monkeypatch):
+def test_plugin_module_is_optional(monkeypatch, capsys):
     monkeypatch.setattr(cli, "PLUGINS", ("contin.no_such_module",))
-    assert all(c.name != "sweep" for c in cli._extra_commands())
+    assert cli._plugins() == []
+    code, out, err = run(capsys, "sweep", "drillstring")
+    assert code == 2 and "invalid choice: 'sweep'" in err
+
+
+def test_the_sweep_plugin_registers_its_commands(capsys):
+    code, out, err = run(capsys, "--help")
+    assert code == 0 and "sweep" in out and "basins" in out

@@ -72,6 +72,30 @@ def observables_function(model: HybridModel, mode: str) -> ca.Function:
 CHUNK = 64
 
 
+class _Batched:
+    """Zero-copy evaluation of a mapped point-data function: inputs one point per row,
+    outputs dense numpy matrices with the points along columns."""
+
+    def __init__(self, fn: ca.Function) -> None:
+        ins = [ca.MX.sym(f"i{k}", fn.sparsity_in(k)) for k in range(fn.n_in())]
+        outs = [ca.densify(o) for o in fn(*ins)]
+        dense = ca.Function("dense_" + fn.name(), ins, outs)
+        self._buf, self._eval = dense.buffer()
+        self._args = [np.zeros(dense.nnz_in(k)) for k in range(dense.n_in())]
+        self._shapes = [dense.size_out(k) for k in range(dense.n_out())]
+        self._res = [np.zeros(r * c) for r, c in self._shapes]
+        for k, a in enumerate(self._args):
+            self._buf.set_arg(k, memoryview(a))
+        for k, r in enumerate(self._res):
+            self._buf.set_res(k, memoryview(r))
+
+    def __call__(self, *rows: np.ndarray) -> list[np.ndarray]:
+        for a, x in zip(self._args, rows):
+            a[:] = np.ascontiguousarray(x, float).ravel()   # (points, n) row-major = (n, points) column-major
+        self._eval()
+        return [r.reshape(shape, order="F").copy() for r, shape in zip(self._res, self._shapes)]
+
+
 class Problem:
     """Base class: see the module docstring for the contract."""
 
@@ -205,7 +229,8 @@ class Problem:
         """Integration error estimate of each segment, from a kernel's extra outputs."""
         return extra[: len(self.segment_modes)] if len(extra) else np.zeros(0)
 
-    def watch_minima(self, extra: np.ndarray, dense: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def watch_minima(self, extra: np.ndarray, dense: bool = False,
+                     exact: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Interior minimum of every watch and its time in the segment, from a kernel's
         extra outputs (the watches' values and rates at the macro-step nodes), or, with
         ``dense``, from point data ``H`` with points along the last axis (arrays of shape
@@ -213,16 +238,17 @@ class Problem:
 
         From the kernel, a watch whose cubic Hermite interpolant is bounded away from zero
         gets that positive lower bound (and time NaN) instead of its exact minimum: only
-        the sign matters there, and the exact minimum is computed where it is near zero.
+        the sign matters there, and the exact minimum is computed where it is near zero
+        (everywhere with ``exact``).
         """
         nw = len(self.watches)
         if dense:
             sizes, c, lb = self.dense_watch_nodes, 0, None
         else:
             c = len(self.segment_modes)
-            sizes, lb = self.watch_nodes, extra[c:c + nw]
+            sizes, lb = self.watch_nodes, (None if exact else extra[c:c + nw])
             c += nw
-            if np.all(lb > 0):
+            if lb is not None and np.all(lb > 0):
                 return lb, np.full(nw, np.nan)
         mins, times = [], []
         for k, (w, n) in enumerate(zip(self.watches, sizes)):
@@ -282,7 +308,7 @@ class Problem:
         # serves every branch length, and memory stays bounded
         size = min(CHUNK, 1 << max(0, (n - 1).bit_length()))
         if size not in self._batched:
-            self._batched[size] = self._point_fn.map(size)
+            self._batched[size] = _Batched(self._point_fn.map(size))
         fn = self._batched[size]
         parts = []
         for a in range(0, n, size):
@@ -291,7 +317,7 @@ class Problem:
             if pad:                               # repeat the last point to fill the chunk
                 u = np.vstack([u, np.repeat(u[-1:], pad, 0)])
                 p = np.vstack([p, np.repeat(p[-1:], pad, 0)])
-            outs = [np.array(o) for o in fn(u.T, p.T)]
+            outs = fn(u, p)
             if pad:
                 outs = [o[:, : o.shape[1] // size * (size - pad)] for o in outs]
             parts.append(outs)
