@@ -334,8 +334,10 @@ class Branch:
                     f"model {model.name} has {', '.join(prob.unknown_names)}: another version of the model")
         # the problem takes the parameters in the model's order (a CSV stores the free ones first)
         order = [self.parameter_names.index(n) for n in prob.model.parameters]
-        check_solution(self, i, prob)
-        X, t, *_ = prob.batch_pointdata(self.U[i:i + 1], self.P[i:i + 1][:, order])
+        from .continuation import LOCK      # compiled functions evaluate into shared buffers
+        with LOCK:
+            check_solution(self, i, prob)
+            X, t, *_ = prob.batch_pointdata(self.U[i:i + 1], self.P[i:i + 1][:, order])
         out = []
         c = 0
         t0 = 0.0
