@@ -91,17 +91,15 @@ REPORTED = [
 ]
 CASES = _cases() + REPORTED
 #: cases that fail today because of the engine, with the reason; the fix removes them
-#: from here.  run=False: the case hangs (it would cost the whole bound).
+#: from here.  A case that hangs gets run=False (it would cost the whole bound): the
+#: reported k1=1e-200 hang had that mark until the engine's stiff fallback fixed it.
 ENGINE = {
-    "fold --set k1=1e-200 (issue 13)": pytest.mark.xfail(run=False, reason=(
-        "hangs in scipy solve_ivp while building the initial guess (more than 11 minutes; "
-        "issue 13: the fix belongs in contin/simulate.py)")),
     "branch J1 from low end": pytest.mark.xfail(strict=True, reason=(
         "J1 = 5e-324: internal error LinAlgError in contin/problems/fixed_point.py "
         "stabilities (np.linalg.eigvals of a non-finite Jacobian); should be NoSolution")),
 }
 #: the slowest cases (about 30 s alone) start first, so that the grid ends together
-FIRST = ("branch --set c1=5e-324", "fold Tbd whole range", "branch --set k1=2.13e-91",
+FIRST = ("branch --set c1=5e-324", "fold --set k1=1e-200 (issue 13)", "fold Tbd whole range", "branch --set k1=2.13e-91",
          "fold k2 whole range")
 
 
