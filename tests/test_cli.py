@@ -433,3 +433,29 @@ def test_script_ctrl_c_exits_130(tmp_path):
 def test_startup_does_not_import_matplotlib():
     code = "import sys, contin.cli; sys.exit('matplotlib' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
+
+
+# ---------------------------------------------------------------------- a located point is inside the range
+@pytest.mark.parametrize("lo, hi", [("1", "5.22628"), ("5.2262889", "7"), ("5.22628880495", "6")])
+def test_fold_just_outside_the_range_is_not_returned(capsys, lo, hi):
+    """The fold is at 5.2262888049455: a range that ends just before it (or starts just after
+    it) holds no fold, exit 1 (it was returned, beyond --to, before issue 13)."""
+    code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--from", lo, "--to", hi,
+                         "--json")
+    assert code == 1, out
+    assert_one_line(err)
+
+
+@pytest.mark.parametrize("lo, hi", [("5.2262", "5.2263"), ("5.2262888", "5.2262889")])
+def test_fold_in_a_narrow_range_lies_inside_it(capsys, lo, hi):
+    d = fold_json(capsys, "--from", lo, "--to", hi)
+    assert float(lo) <= d["value"] <= float(hi)
+    assert abs(d["value"] - OMEGA2_FOLD) < 1e-9
+
+
+def test_branch_ending_before_the_fold_has_no_fold(capsys):
+    code, out, err = run(capsys, "branch", "drillstring", "--param", "Omega2", "--from", "5",
+                         "--to", "5.22628", "--object", "stick-slip")
+    assert code == 0, err
+    assert " fold" not in out.split("stop reasons:")[0]
+    assert "Omega2 reached its bound 5.22628" in out
