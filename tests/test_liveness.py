@@ -156,3 +156,15 @@ def test_the_grid_covers_every_parameter_and_command():
             if command == "fold-curve " and name == "Omega2":
                 continue
             assert any(cid.startswith(command) for cid in ids), (name, command)
+
+
+@pytest.mark.parametrize("name, value", [("Tbs", 1e-200), ("Tbs", 5e-324), ("Tbd", 1e-170),
+                                         ("k1", 5e-324), ("k1", 1e-310)])
+def test_api_refuses_values_too_small_to_compute_with(name, value):
+    """The API raises ParameterError naming the parameter (it raised ZeroDivisionError for
+    Tbs = 1e-200), for the model's base values and for a continuation's start alike."""
+    from contin import ParameterError, continuation
+    with pytest.raises(ParameterError, match=name if name != "k1" else "k1 = "):
+        drillstring.pendulum(**{name: value})
+    with pytest.raises(ParameterError):
+        continuation.branch(drillstring.pendulum(), "stick-slip", name, value, 2 * value + 1e-300)
