@@ -860,17 +860,7 @@ _BUILTIN_NAMES: dict[str, str] | None = None
 def _builtin_for(name: str):
     """The factory of the built-in model whose models are named ``name`` (None if none)."""
     global _BUILTIN_NAMES
-    try:
-        from .models import BUILTIN, factory
-    except ImportError:                       # no registry: the first model only
-        if name != "drillstring":
-            return None
-        from .models import drillstring
-
-        def make(convention=None, **values):
-            kw = {} if convention is None else {"convention": convention}
-            return drillstring.pendulum(**kw, **values)
-        return make
+    from .models import BUILTIN, factory
     if _BUILTIN_NAMES is None:
         names = {}
         for cli_name in BUILTIN:

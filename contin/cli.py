@@ -127,28 +127,14 @@ class _ArgumentError(UsageError):
     """An argparse error; its message starts with the (sub)command's name."""
 
 
-def _drillstring_fallback(convention=None, **values):   # until contin.models has a registry
-    mod = importlib.import_module("contin.models.drillstring")
-    kw = {} if convention is None else {"convention": convention}
-    return mod.pendulum(**kw, **values)
-
-
 def builtin_models() -> dict[str, str]:
     """CLI name -> module name of the built-in models (``contin.models.BUILTIN``)."""
-    try:
-        from .models import BUILTIN
-    except ImportError:
-        return {"drillstring": "drillstring"}
+    from .models import BUILTIN
     return dict(BUILTIN)
 
 
 def _factory(name: str) -> Callable:
-    try:
-        from .models import factory
-    except ImportError:
-        if name == "drillstring":
-            return _drillstring_fallback
-        raise KeyError(name) from None
+    from .models import factory
     return factory(name)
 
 

@@ -234,3 +234,34 @@ def test_plugin_module_is_optional(monkeypatch, capsys):
 def test_the_sweep_plugin_registers_its_commands(capsys):
     code, out, err = run(capsys, "--help")
     assert code == 0 and "sweep" in out and "basins" in out
+
+
+# ---------------------------------------------------------------------- issue 9's commands
+def _grazing_amplitude(w, k=1.0, c=0.1, d=1.0):
+    """Closed form of the grazing of the impact oscillator: the non-impacting orbit of
+    x'' + c x' + k x = A cos(w t) is x = A / |k - w^2 + i c w| cos(w t - delta); it grazes the
+    stop x = d when its amplitude equals d, A = d sqrt((k - w^2)^2 + (c w)^2)."""
+    return d * ((k - w * w) ** 2 + (c * w) ** 2) ** 0.5
+
+
+@pytest.mark.parametrize("model", ["impact", "{root}/models/impact.py:model"])
+def test_impact_fold_and_curve_on_the_command_line(capsys, tmp_path, model):
+    from pathlib import Path
+    if "impact" not in cli.builtin_models():
+        pytest.skip("no impact model in contin.models yet")
+    model = model.format(root=Path(__file__).resolve().parent.parent)
+    code, out, err = run(capsys, "fold", model, "--param", "A", "--object", "one-impact", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["object"] == "one-impact" and d["label"] == "grazing"
+    assert abs(d["value"] - _grazing_amplitude(1.0)) < 1e-10
+    assert "slip_time" not in d and set(d["segment_times"]) == {"free.1", "free.2"}
+    path = tmp_path / "g.csv"
+    code, out, err = run(capsys, "fold-curve", model, "--params", "w", "A", "--from", "0.5",
+                         "--to", "1.5", "--object", "one-impact", "--out", path)
+    assert code == 0, err
+    import contin
+    c = contin.Branch.load(path)
+    w, A = c.values("w"), c.values("A")
+    assert w.min() == pytest.approx(0.5) and w.max() == pytest.approx(1.5)
+    assert max(abs(a - _grazing_amplitude(x)) for x, a in zip(w, A)) < 1e-9
