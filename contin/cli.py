@@ -180,6 +180,13 @@ def make_model(spec: str, convention: str | None, sets: dict[str, float]):
     return fn(**kw, **sets)
 
 
+def load_model(spec: str, convention: str | None = None, **values: float):
+    """The model ``spec`` (a built-in name or ``path/to/file.py:function``) with base
+    ``values``: an importable top-level function, so that worker processes (``contin sweep``)
+    can rebuild a user's model from ``("contin.cli:load_model", {"spec": ..., ...})``."""
+    return make_model(spec, convention, values)
+
+
 def _line_in(exc: BaseException, path: Path) -> int | None:
     """The line of ``path`` nearest to where ``exc`` was raised."""
     if isinstance(exc, SyntaxError) and exc.filename and Path(exc.filename) == path:

@@ -1,8 +1,5 @@
-"""API misuse gets a message that says what to pass (issue 13).
-
-``bounds`` is checked in ``contin/continuation.py`` (``_interval``), which the engine owns: the
-cases marked xfail are accepted today (``"47"`` is read as (4, 7), ``b"47"`` as (52, 55), a
-``Decimal`` or a ``bool`` converted silently); the fix there removes the marks."""
+"""API misuse gets a message that says what to pass (issue 13): ``"47"`` was read as (4, 7),
+``b"47"`` as (52, 55), a ``Decimal`` or a ``bool`` converted silently."""
 from __future__ import annotations
 
 from decimal import Decimal
@@ -14,24 +11,19 @@ import pytest
 from contin import OptionError, continuation
 from contin.models import drillstring
 
-ENGINE = pytest.mark.xfail(strict=True, reason=(
-    "contin/continuation.py _interval: refuse str/bytes and non-float bounds with "
-    "'bounds of Omega2 must be two floats (low, high), e.g. (4.0, 6.0); got ...'"))
-
-
 @pytest.fixture(scope="module")
 def model():
     return drillstring.pendulum()
 
 
 @pytest.mark.parametrize("bounds", [
-    pytest.param("47", marks=ENGINE, id="str"),
-    pytest.param(b"47", marks=ENGINE, id="bytes"),
-    pytest.param((Decimal(4), Decimal(6)), marks=ENGINE, id="Decimal"),
-    pytest.param((True, 6.0), marks=ENGINE, id="bool"),
+    pytest.param("47", id="str"),
+    pytest.param(b"47", id="bytes"),
+    pytest.param((Decimal(4), Decimal(6)), id="Decimal"),
+    pytest.param((True, 6.0), id="bool"),
     pytest.param((4.0,), id="one number"),
     pytest.param(47, id="int"),
-    pytest.param({"low": 4, "high": 6}, marks=ENGINE, id="dict"),
+    pytest.param({"low": 4, "high": 6}, id="dict"),
 ])
 def test_bad_bounds_say_what_to_pass(model, bounds):
     with pytest.raises(OptionError, match="bounds of Omega2 must be two"):

@@ -161,6 +161,13 @@ def test_user_model_bad_set_names_the_parameter(capsys, user_file):
     assert "unknown parameter 'k2' for model user-oscillator" in err
 
 
+def test_load_model_rebuilds_a_user_model_by_name(user_file):
+    """What a worker process gets: the spec string and the values, nothing unpicklable."""
+    m = cli.load_model(f"{user_file}:oscillator", c1=45.0)
+    assert m.name == "user-oscillator" and m.values["c1"] == 45.0
+    assert cli.load_model("drillstring", convention="physical").variant == "physical"
+
+
 def test_script_with_a_user_model(user_file):
     p = subprocess.run([contin_script(), "fold", f"{user_file}:oscillator", "--param", "Omega2",
                         "--json"], capture_output=True, text=True, timeout=120)

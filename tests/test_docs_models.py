@@ -27,11 +27,7 @@ FENCE = re.compile(r"(?:<!-- file: (?P<file>[\w./-]+) -->\s*\n)?```(?P<lang>\w+)
                    re.S)
 
 #: commands the command line does not support yet (strict: they fail loudly once it does)
-NOT_YET: dict[str, str] = {
-    ".py:": "CLI: MODEL as path/to/file.py:function is not supported yet (issue 9, item 8)",
-    "fold impact": "CLI: the built-in impact model and --object are not supported yet",
-    "fold-curve impact": "CLI: the built-in impact model and --object are not supported yet",
-}
+NOT_YET: dict[str, str] = {}
 
 
 def blocks():
