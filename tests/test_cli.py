@@ -29,7 +29,8 @@ R = reference
 
 OMEGA2_FOLD = 5.2262888049454          # closed form / AUTO-07p, k2 = 0 (docs: reference/model.md)
 SLIP_TIME_FOLD = 4.9167089224
-FOLD_KEYS = {"model", "convention", "param", "value", "parameters", "slip_time", "period"}
+FOLD_KEYS = {"model", "convention", "param", "value", "parameters", "slip_time", "period",
+             "object", "label", "segment_times"}
 PARAMS = {"J1", "c1", "k1", "k2", "Omega2", "Tbs", "Tbd"}
 
 
@@ -46,7 +47,8 @@ def assert_one_line(err: str) -> None:
 
 # ---------------------------------------------------------------------- fold
 def fold_json(capsys, *extra):
-    code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--json", *extra)
+    param = () if "--param" in extra else ("--param", "Omega2")
+    code, out, err = run(capsys, "fold", "drillstring", *param, "--json", *extra)
     assert code == 0, err
     assert err == ""
     assert out.count("\n") == 1                      # exactly one JSON object, one line
@@ -64,6 +66,11 @@ def test_fold_json_value_and_keys(capsys):
     assert abs(d["slip_time"] - SLIP_TIME_FOLD) < 1e-8
     assert math.isfinite(d["period"]) and d["period"] > d["slip_time"]
     assert all(isinstance(v, float) for v in (d["value"], d["slip_time"], d["period"]))
+    assert d["object"] == "stick-slip" and d["label"] == "fold"
+    assert set(d["segment_times"]) == {"slip", "stick"}
+    assert d["segment_times"]["slip"] == d["slip_time"]
+    assert d["segment_times"]["slip"] + d["segment_times"]["stick"] == pytest.approx(d["period"],
+                                                                                     rel=1e-12)
 
 
 def test_fold_json_physical_same_value(capsys):
@@ -108,7 +115,8 @@ def test_fold_in_friction_torque(capsys):
 def test_fold_report_and_range(capsys):
     code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--from", "7", "--to", "5")
     assert code == 0 and err == ""
-    assert "Omega2 = 5.22628880494" in out and "slip time" in out and "period" in out
+    assert "Omega2 = 5.22628880494" in out and "segment times: slip 4.91670892" in out
+    assert "period" in out
 
 
 @pytest.mark.parametrize("lo, hi", [("6", "7"), ("4", "5")])
@@ -118,7 +126,7 @@ def test_fold_not_in_range_exits_1(capsys, lo, hi):
     assert code == 1
     assert out == ""
     assert_one_line(err)
-    assert f"no fold of stick-slip in Omega2 within [{lo}, {hi}]" in err
+    assert f"special point of stick-slip in Omega2 within [{lo}, {hi}]" in err
 
 
 # ---------------------------------------------------------------------- branch
@@ -348,7 +356,7 @@ def _interrupt_inside_casadi():
 def test_error_classes(capsys, monkeypatch, exc, code, text):
     from contin import continuation
     monkeypatch.delenv("CONTIN_DEBUG", raising=False)
-    monkeypatch.setattr(continuation, "locate_fold", _raiser(exc))
+    monkeypatch.setattr(continuation, "locate", _raiser(exc))
     got, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2")
     assert got == code
     assert_one_line(err)
@@ -360,7 +368,7 @@ def test_error_classes(capsys, monkeypatch, exc, code, text):
 def test_debug_reraises(capsys, monkeypatch):
     from contin import continuation
     monkeypatch.setenv("CONTIN_DEBUG", "1")
-    monkeypatch.setattr(continuation, "locate_fold", _raiser(RuntimeError("boom")))
+    monkeypatch.setattr(continuation, "locate", _raiser(RuntimeError("boom")))
     with pytest.raises(RuntimeError, match="boom"):
         cli.main(["fold", "drillstring", "--param", "Omega2"])
 
@@ -370,7 +378,9 @@ def test_models_and_version(capsys):
     code, out, err = run(capsys, "models")
     assert code == 0 and err == ""
     assert out.startswith("drillstring: ")
-    assert "stick-slip" in out and "Omega2=4.6" in out
+    assert "objects: fixed-point, stick-slip, unstable" in out
+    assert "Omega2 = 4.6 rad/s, in (0, 1000]" in out          # value, unit, allowed range
+    assert "conventions (--convention, the model's variant): printed (default), physical" in out
     code, out, err = run(capsys, "--version")
     assert code == 0 and out.strip() == f"contin {contin.__version__}"
 
@@ -423,3 +433,29 @@ def test_script_ctrl_c_exits_130(tmp_path):
 def test_startup_does_not_import_matplotlib():
     code = "import sys, contin.cli; sys.exit('matplotlib' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], timeout=60).returncode == 0
+
+
+# ---------------------------------------------------------------------- a located point is inside the range
+@pytest.mark.parametrize("lo, hi", [("1", "5.22628"), ("5.2262889", "7"), ("5.22628880495", "6")])
+def test_fold_just_outside_the_range_is_not_returned(capsys, lo, hi):
+    """The fold is at 5.2262888049455: a range that ends just before it (or starts just after
+    it) holds no fold, exit 1 (it was returned, beyond --to, before issue 13)."""
+    code, out, err = run(capsys, "fold", "drillstring", "--param", "Omega2", "--from", lo, "--to", hi,
+                         "--json")
+    assert code == 1, out
+    assert_one_line(err)
+
+
+@pytest.mark.parametrize("lo, hi", [("5.2262", "5.2263"), ("5.2262888", "5.2262889")])
+def test_fold_in_a_narrow_range_lies_inside_it(capsys, lo, hi):
+    d = fold_json(capsys, "--from", lo, "--to", hi)
+    assert float(lo) <= d["value"] <= float(hi)
+    assert abs(d["value"] - OMEGA2_FOLD) < 1e-9
+
+
+def test_branch_ending_before_the_fold_has_no_fold(capsys):
+    code, out, err = run(capsys, "branch", "drillstring", "--param", "Omega2", "--from", "5",
+                         "--to", "5.22628", "--object", "stick-slip")
+    assert code == 0, err
+    assert " fold" not in out.split("stop reasons:")[0]
+    assert "Omega2 reached its bound 5.22628" in out
