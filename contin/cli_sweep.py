@@ -145,14 +145,15 @@ def _range(text: str, what: str, count: bool) -> tuple:
 
 
 def _model_spec(args):
-    from .cli import MODELS, make_model
-    from .sweep import ModelSpec, qualified_name
+    from .cli import make_model
+    from .sweep import ModelSpec
     sets = _pairs(args.sets)
     model = make_model(args.model, args.convention, sets)     # checks name, convention, values
     kwargs = dict(sets)
     if args.convention is not None:
         kwargs["convention"] = args.convention
-    return ModelSpec(qualified_name(MODELS[args.model]), kwargs), model
+    # a built-in name or a user's file.py:function, rebuilt the same way in every worker
+    return ModelSpec("contin.cli:load_model", {"spec": args.model, **kwargs}), model
 
 
 def _executor(args):

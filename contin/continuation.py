@@ -573,7 +573,7 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
             reasons.append(f"towards {param}={stop:g}: {b.stop_reason}")
     if found:
         return min(found, key=lambda s: abs(s.value - start))
-    raise NoSolution(f"no {what} of {obj} in {param} within [{lo:g}, {hi:g}]: " + "; ".join(reasons))
+    raise NoSolution(f"no {what} of {obj} in {param} within [{lo:.10g}, {hi:.10g}]: " + "; ".join(reasons))
 
 
 #: ``until`` marker of _branch: stop at the first non-smooth special point, whatever its label

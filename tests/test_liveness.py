@@ -93,11 +93,7 @@ CASES = _cases() + REPORTED
 #: cases that fail today because of the engine, with the reason; the fix removes them
 #: from here.  A case that hangs gets run=False (it would cost the whole bound): the
 #: reported k1=1e-200 hang had that mark until the engine's stiff fallback fixed it.
-ENGINE = {
-    "branch J1 from low end": pytest.mark.xfail(strict=True, reason=(
-        "J1 = 5e-324: internal error LinAlgError in contin/problems/fixed_point.py "
-        "stabilities (np.linalg.eigvals of a non-finite Jacobian); should be NoSolution")),
-}
+ENGINE: dict = {}        # none left (J1 = 5e-324's non-finite Jacobian is now unstable/NaN)
 #: the slowest cases (about 30 s alone) start first, so that the grid ends together
 FIRST = ("branch --set c1=5e-324", "fold --set k1=1e-200 (issue 13)", "fold Tbd whole range", "branch --set k1=2.13e-91",
          "fold k2 whole range")

@@ -55,9 +55,13 @@ class FixedPoint(Problem):
         return np.asarray(self.decl.guess(values), dtype=float)
 
     def stabilities(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ev = np.linalg.eigvals(S)
-        ev = np.take_along_axis(ev, np.lexsort((ev.imag, ev.real), axis=-1), axis=1)
-        return np.all(ev.real < 0, axis=1), ev
+        # a non-finite Jacobian (extreme parameter values) has no eigenvalues: NaN, unstable
+        good = np.all(np.isfinite(S), axis=(1, 2))
+        ev = np.full(S.shape[:2], np.nan, complex)
+        if np.any(good):
+            e = np.linalg.eigvals(S[good])
+            ev[good] = np.take_along_axis(e, np.lexsort((e.imag, e.real), axis=-1), axis=1)
+        return good & np.all(ev.real < 0, axis=1), ev
 
     def special_data(self, monitor: str, u: np.ndarray, p: np.ndarray,
                      free: Sequence[str] = ()) -> dict:
