@@ -28,23 +28,33 @@ def hermite_extrema(t: np.ndarray, g: np.ndarray, gd: np.ndarray) -> tuple[np.nd
         return hi, lo
     idx = np.nonzero(cand)
     g0, g1, h = g0[idx], g1[idx], h[idx]
-    m0, m1 = d0[idx] * h, d1[idx] * h
-    # g(s), s in [0, 1], in the Hermite basis; g'(s) = a s^2 + b s + c
+    _, ok, val = hermite_critical(g0, g1, d0[idx] * h, d1[idx] * h)
+    best_hi = np.full(g.shape[:-1], -np.inf)
+    best_lo = np.full(g.shape[:-1], np.inf)
+    owner = idx[:-1]
+    for k in range(3):
+        np.maximum.at(best_hi, owner, np.where(ok[k], val[k], -np.inf))
+        np.minimum.at(best_lo, owner, np.where(ok[k], val[k], np.inf))
+    return np.maximum(hi, best_hi), np.minimum(lo, best_lo)
+
+
+def hermite_critical(g0: np.ndarray, g1: np.ndarray, m0: np.ndarray,
+                     m1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Critical points of the cubic Hermite interpolant on intervals (end values ``g0``,
+    ``g1``, slopes times the interval length ``m0``, ``m1``): the three candidate roots
+    ``r`` of its derivative in the unit interval (stacked on a new first axis), which of
+    them lie strictly inside ``(0, 1)``, and the interpolant's values there."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # g(s), s in [0, 1], in the Hermite basis; g'(s) = a s^2 + b s + c
         a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
         b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
         c = m0
         disc = b * b - 4 * a * c
         sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
-        roots = ((-b + sq) / (2 * a), (-b - sq) / (2 * a), np.where(a == 0, -c / b, np.nan))
-        best_hi = np.full(g.shape[:-1], -np.inf)
-        best_lo = np.full(g.shape[:-1], np.inf)
-        owner = idx[:-1]
-        for s in roots:
-            ok = np.isfinite(s) & (s > 0) & (s < 1)
-            s = np.where(ok, s, 0.0)
-            val = ((2 * s**3 - 3 * s**2 + 1) * g0 + (s**3 - 2 * s**2 + s) * m0
-                   + (-2 * s**3 + 3 * s**2) * g1 + (s**3 - s**2) * m1)
-            np.maximum.at(best_hi, owner, np.where(ok, val, -np.inf))
-            np.minimum.at(best_lo, owner, np.where(ok, val, np.inf))
-    return np.maximum(hi, best_hi), np.minimum(lo, best_lo)
+        r = np.stack(np.broadcast_arrays((-b + sq) / (2 * a), (-b - sq) / (2 * a),
+                                         np.where(a == 0, -c / b, np.nan)))
+        ok = np.isfinite(r) & (r > 1e-9) & (r < 1 - 1e-9)
+        r = np.where(ok, r, 0.5)
+        v = ((2 * r**3 - 3 * r**2 + 1) * g0 + (r**3 - 2 * r**2 + r) * m0
+             + (-2 * r**3 + 3 * r**2) * g1 + (r**3 - r**2) * m1)
+    return r, ok, v

@@ -51,7 +51,8 @@ from typing import Mapping
 import numpy as np
 
 from contin import CycleObject, FixedPointObject, HybridModel, NoSolution, Parameter, ParameterError
-from contin.models.drillstring import CONVENTIONS, peak_torque, softening_limit, twist_at_torque
+from contin.models import drillstring
+from contin.models.drillstring import CONVENTIONS, twist_at_torque
 
 #: largest number of elements accepted (2 * N_MAX states)
 N_MAX = 64
@@ -142,22 +143,8 @@ def model(convention: str | None = None, N: int = 1, **values: float) -> HybridM
     m.add_observable("twist", phi[-1] * N, "rad")       # the bit spring's twist, as a whole string's
     m.add_observable("torque", T_bit, "N m")
 
-    def check(v: Mapping[str, float]) -> str | None:
-        if printed and not v["Tbd"] > v["Tbs"]:
-            return (f"convention printed requires Tbd > Tbs (the paper's printed values), "
-                    f"got Tbs={v['Tbs']:g}, Tbd={v['Tbd']:g}")
-        if not printed and not v["Tbs"] > v["Tbd"]:
-            return (f"convention physical requires Tbs > Tbd (static friction above dynamic), "
-                    f"got Tbs={v['Tbs']:g}, Tbd={v['Tbd']:g}")
-        k2_min = softening_limit(v["k1"], v["Tbs"])
-        if v["k2"] < k2_min:
-            return (f"parameter k2 = {v['k2']!r} admits no release point: the softening spring "
-                    f"torque k1*phi + k2*phi^3 never reaches Tbs = {v['Tbs']:g} N m "
-                    f"(it peaks at {peak_torque(v['k1'], v['k2']):.6g} N m); with k1 = {v['k1']:g}, "
-                    f"Tbs = {v['Tbs']:g} the allowed range is k2 >= {k2_min:.6g} N m")
-        return None
-
-    m.add_constraint(check)
+    for condition in drillstring.pendulum("printed" if printed else "physical").constraints:
+        m.add_constraint(condition.check)     # friction order, release point, extremes: the pendulum's
 
     def string_twist(torque: float, v: Mapping[str, float], what: str) -> float:
         """Twist of one element carrying ``torque`` (> 0): the string's twist over N."""

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..flow import IntegrationOptions, SegmentPlan, segment_flow
 from ..model import HybridModel
+from ..summary import hermite_critical
 
 
 def segment_labels(modes: Sequence[str]) -> list[str]:
@@ -143,19 +144,10 @@ def interior_minimum(t: np.ndarray, s: np.ndarray, sd: np.ndarray,
     h = t1 - t0
     g0, g1 = s[..., :last], s[..., 1:last + 1]
     m0, m1 = sd[..., :last] * h, sd[..., 1:last + 1] * h
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        a = 6 * g0 + 3 * m0 - 6 * g1 + 3 * m1
-        b = -6 * g0 - 4 * m0 + 6 * g1 - 2 * m1
-        c = m0
-        disc = b * b - 4 * a * c
-        sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
-        r = np.stack([(-b + sq) / (2 * a), (-b - sq) / (2 * a), np.where(a == 0, -c / b, np.nan)])
-        ok = np.isfinite(r) & (r > 1e-9) & (r < 1 - 1e-9) & (h > 0)
-        r = np.where(ok, r, 0.5)
-        v = ((2 * r**3 - 3 * r**2 + 1) * g0 + (r**3 - 2 * r**2 + r) * m0
-             + (-2 * r**3 + 3 * r**2) * g1 + (r**3 - r**2) * m1)
-        v = np.where(ok, v, np.inf)
-        tt = t0 + r * h
+    r, ok, v = hermite_critical(g0, g1, m0, m1)
+    ok &= h > 0
+    v = np.where(ok, v, np.inf)
+    tt = t0 + r * h
     v = np.moveaxis(v, 0, -2).reshape(*v.shape[1:-1], -1)       # (..., 3 * intervals)
     tt = np.moveaxis(np.broadcast_to(tt, r.shape), 0, -2).reshape(v.shape)
     if v.shape[-1]:
