@@ -10,6 +10,8 @@ Commands::
     contin fold-curve MODEL --params P1 P2 --from A --to B [--object OBJ] [--label L] [--set ...]
                             [--convention C] --out FILE.csv|- [--plot FILE.png]
                             [--max-step H] [--max-points N] [--quiet]
+    contin locate ...     (the same as fold: any --label, e.g. fold, grazing, hopf, cycle-fold)
+    contin curve ...      (the same as fold-curve)
     contin models
     contin cache info | clear
     contin --version
@@ -408,29 +410,33 @@ def build_parser() -> argparse.ArgumentParser:
     add_step_arguments(p)
     p.set_defaults(func=cmd_branch)
 
-    p = sub.add_parser("fold", help="locate a special point (the non-smooth fold, a grazing) "
-                                    "in one parameter")
-    add_model_arguments(p)
-    p.add_argument("--param", required=True, action=_Once, help="the parameter to vary")
-    p.add_argument("--from", dest="start", type=_number, default=None, metavar="A", action=_Once,
-                   help="lower end of the searched range (default: the allowed range)")
-    p.add_argument("--to", dest="stop", type=_number, default=None, metavar="B", action=_Once,
-                   help="upper end of the searched range")
-    _add_object_args(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.set_defaults(func=cmd_fold)
+    # `locate` and `curve` are the general names (any label: fold, grazing, hopf,
+    # cycle-fold, period-doubling, torus, ...); `fold` and `fold-curve` stay
+    for name in ("fold", "locate"):
+        p = sub.add_parser(name, help="locate a special point (the non-smooth fold, a grazing, "
+                                      "a Hopf point, ...; --label) in one parameter")
+        add_model_arguments(p)
+        p.add_argument("--param", required=True, action=_Once, help="the parameter to vary")
+        p.add_argument("--from", dest="start", type=_number, default=None, metavar="A", action=_Once,
+                       help="lower end of the searched range (default: the allowed range)")
+        p.add_argument("--to", dest="stop", type=_number, default=None, metavar="B", action=_Once,
+                       help="upper end of the searched range")
+        _add_object_args(p)
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+        p.set_defaults(func=cmd_fold)
 
-    p = sub.add_parser("fold-curve", help="trace a special point in two parameters")
-    add_model_arguments(p)
-    p.add_argument("--params", nargs=2, required=True, metavar=("P1", "P2"), action=_Once,
-                   help="P1: the parameter swept from A to B; P2: the parameter the point is "
-                        "located in at the base value of P1")
-    p.add_argument("--from", dest="start", type=_number, required=True, metavar="A", action=_Once)
-    p.add_argument("--to", dest="stop", type=_number, required=True, metavar="B", action=_Once)
-    _add_object_args(p)
-    _add_output_args(p, True, "the curve")
-    add_step_arguments(p)
-    p.set_defaults(func=cmd_fold_curve)
+    for name in ("fold-curve", "curve"):
+        p = sub.add_parser(name, help="trace a special point in two parameters")
+        add_model_arguments(p)
+        p.add_argument("--params", nargs=2, required=True, metavar=("P1", "P2"), action=_Once,
+                       help="P1: the parameter swept from A to B; P2: the parameter the point is "
+                            "located in at the base value of P1")
+        p.add_argument("--from", dest="start", type=_number, required=True, metavar="A", action=_Once)
+        p.add_argument("--to", dest="stop", type=_number, required=True, metavar="B", action=_Once)
+        _add_object_args(p)
+        _add_output_args(p, True, "the curve")
+        add_step_arguments(p)
+        p.set_defaults(func=cmd_fold_curve)
 
     p = sub.add_parser("models", help="list the built-in models")
     p.set_defaults(func=cmd_models)

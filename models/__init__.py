@@ -15,6 +15,7 @@ BUILTIN: dict[str, str] = {
     "impact": "impact",
     "belt": "belt",
     "drillstring-drive": "drillstring_drive",
+    "drillstring-smooth": "drillstring_smooth",
 }
 
 

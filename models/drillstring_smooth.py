@@ -154,3 +154,8 @@ def pendulum(convention: str = "physical", **values: float) -> HybridModel:
 
         m.add_object(CycleObject("oscillation", segments=[("slip", "section")], guess=on_section))
     return m.with_values(**values)
+
+
+def model(convention: str | None = None, **values: float) -> HybridModel:
+    """The built-in registry's entry point: :func:`pendulum` (``physical`` by default)."""
+    return pendulum(convention or "physical", **values)

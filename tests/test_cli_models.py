@@ -272,3 +272,37 @@ def test_impact_fold_and_curve_on_the_command_line(capsys, tmp_path, model):
     w, A = c.values("w"), c.values("A")
     assert w.min() == pytest.approx(0.5) and w.max() == pytest.approx(1.5)
     assert max(abs(a - _grazing_amplitude(x)) for x, a in zip(w, A)) < 1e-9
+
+
+def test_locate_and_curve_commands(capsys, tmp_path):
+    """`contin locate` / `contin curve`, the general names of `fold` / `fold-curve`: the
+    smooth drill-string's Hopf point against the root of c1 + Tb'(Omega2) = 0 (the trace of
+    the linearisation at steady sliding w = Omega2, derived from the friction law written out
+    here), and the impact oscillator's grazing curve against its closed form."""
+    import math
+
+    import numpy as np
+    from scipy.optimize import brentq
+
+    v = {"Tbs": 4000.0, "Tbd": 2000.0, "vs": 1.0, "eps": 0.05, "c1": 42.0}
+
+    def tb(w):          # physical convention: static 4000 above dynamic 2000
+        s = math.sqrt(w * w + v["eps"] ** 2)
+        return (v["Tbd"] + (v["Tbs"] - v["Tbd"]) * math.exp(-s / v["vs"])) * math.tanh(w / v["eps"])
+
+    slope = lambda w, h=1e-6: (tb(w + h) - tb(w - h)) / (2 * h)
+    hopf = brentq(lambda w: v["c1"] + slope(w), 1.0, 10.0, xtol=1e-13)
+    code, out, err = run(capsys, "locate", "drillstring-smooth", "--param", "Omega2",
+                         "--label", "hopf", "--object", "fixed-point", "--json")
+    assert code == 0 and err == ""
+    d = json.loads(out)
+    assert d["label"] == "hopf" and abs(d["value"] - hopf) < 1e-7
+    g = tmp_path / "g.csv"
+    code, out, err = run(capsys, "curve", "impact", "--label", "grazing", "--params", "w", "A",
+                         "--from", "0.5", "--to", "1.5", "--object", "one-impact", "--out", str(g))
+    assert code == 0, err
+    from contin import load_branches
+    (b,) = load_branches(g)
+    w, A = b.values("w"), b.values("A")
+    assert w.min() == pytest.approx(0.5) and w.max() == pytest.approx(1.5)
+    assert np.max(np.abs(A - np.hypot(1 - w ** 2, 0.1 * w))) < 1e-9

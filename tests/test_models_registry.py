@@ -9,7 +9,7 @@ from contin import HybridModel, ParameterError
 from contin import models
 
 EXPECTED = {"drillstring": "drillstring", "impact": "impact", "belt": "belt",
-            "drillstring-drive": "drillstring_drive"}
+            "drillstring-drive": "drillstring_drive", "drillstring-smooth": "drillstring_smooth"}
 
 
 def test_builtin_names():
