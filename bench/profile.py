@@ -125,7 +125,7 @@ def report(prof: dict[str, Any]) -> list[str]:
                      f"{r['ncalls']:>7}  {r['function']}")
         if "split" in p:
             L.append(f"   own time by kind: {split_text(p['split'])}")
-        L.append(f"   contin's own functions by cumulative time (where the time goes):")
+        L.append("   contin's own functions by cumulative time (where the time goes):")
         for r in p["contin_cumulative"][:12]:
             L.append(f"   {r['cumtime_s'] * 1e3:8.1f} ms {100 * r['share']:5.1f}%  "
                      f"{r['ncalls']:>7}  {r['function']}")

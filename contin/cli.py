@@ -53,7 +53,6 @@ import contextlib
 import dataclasses
 import importlib
 import importlib.util
-import io
 import json
 import math
 import os

@@ -9,7 +9,6 @@ from __future__ import annotations
 import math
 import os
 import platform
-import time
 from pathlib import Path
 
 import numpy as np
@@ -117,7 +116,6 @@ def _intervals(pieces) -> str:
 
 def numbers(ctx: Context) -> dict:
     N: dict = {}
-    t0 = time.perf_counter()
     # ---- Omega2*: both conventions, both characterisations, closed form
     for conv in ("printed", "physical"):
         bs = omega_branches(ctx, conv)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from matplotlib.path import Path
 
-from contin import HybridModel, OptionError, ModelError, Parameter, basins, continuation, simulate
+from contin import HybridModel, OptionError, ModelError, Parameter, basins, continuation
 from contin.models import drillstring
 
 CONVENTIONS = ("printed", "physical")

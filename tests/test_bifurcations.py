@@ -407,7 +407,8 @@ def test_every_detector_declares_its_defining_system():
     for label in ("fold", "hopf", "cycle-fold", "period-doubling", "torus"):
         d = detector(label)
         assert d.label == label and d.monitor and d.defining_system.equation
-    assert [detector("fold").defining_system.wired, detector("hopf").defining_system.wired] == [True, True]
+    assert all(detector(label).defining_system.wired
+               for label in ("fold", "hopf", "cycle-fold", "period-doubling", "torus"))
 
 
 def test_bautin_point_bracketed_on_the_hopf_curve():

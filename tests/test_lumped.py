@@ -12,7 +12,6 @@
 """
 from __future__ import annotations
 
-import dataclasses
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp

@@ -15,7 +15,6 @@ References:
 """
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 

@@ -38,7 +38,7 @@ class CycleFoldDetector(CycleDetector):
         equation="cycle residual = 0,  det(Q^T M Q - I) = 0",
         monitor="cycle-fold",
         regular="simple multiplier +1, non-zero quadratic coefficient (turning point)",
-        wired=False)
+        wired=True)
 
     def _matrix(self, B):
         eye = ca.SX.eye(B.shape[0]) if isinstance(B, ca.SX) else np.eye(B.shape[0])

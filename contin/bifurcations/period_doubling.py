@@ -34,7 +34,7 @@ class PeriodDoublingDetector(CycleDetector):
         equation="cycle residual = 0,  det(Q^T M Q + I) = 0",
         monitor="period-doubling",
         regular="simple multiplier -1, transversal crossing",
-        wired=False)
+        wired=True)
 
     def _matrix(self, B):
         eye = ca.SX.eye(B.shape[0]) if isinstance(B, ca.SX) else np.eye(B.shape[0])

@@ -38,7 +38,7 @@ class TorusDetector(CycleDetector):
         equation="cycle residual = 0,  det(C2(Q^T M Q) - I) = 0",
         monitor="torus",
         regular="simple pair e^{+-i theta}, theta not 0, pi (and away from 2 pi/3, pi/2)",
-        wired=False)
+        wired=True)
 
     def _matrix(self, B):
         C = compound2(B)
