@@ -42,7 +42,6 @@ import numpy as np
 
 from .cli import _number
 from .errors import FileFormatError, OptionError
-from .sweep import atomic_save
 
 __all__ = ["register", "run"]
 
@@ -367,6 +366,7 @@ def _basins(args, kw) -> int:
                            mode0=args.mode0, otherwise=args.otherwise, state=_pairs(args.state),
                            rows_per_task=args.rows, **kw)
     out: Path = kw["out"]
+    from .sweep import atomic_save
     atomic_save(out / "basins.npz", lambda tmp: np.savez_compressed(
         tmp, labels=bs.labels, x=bs.x, y=bs.y, extent=np.array(bs.extent),
         names=np.array(bs.names), axes=np.array(bs.axes)))

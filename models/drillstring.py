@@ -28,7 +28,6 @@ import math
 from typing import Mapping
 
 import numpy as np
-from scipy.optimize import brentq
 
 from contin import (CycleObject, FixedPointObject, GrazingObject, HybridModel, NoSolution,
                     Parameter, ParameterError)
@@ -100,6 +99,7 @@ def twist_at_torque(torque: float, k1: float, k2: float) -> float | None:
             return hi
     if T(hi) == 0:
         return hi
+    from scipy.optimize import brentq    # lazily: the model itself does not need scipy
     return brentq(T, 0.0, hi, xtol=1e-15 * hi, rtol=4 * np.finfo(float).eps, maxiter=200)
 
 

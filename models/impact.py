@@ -33,8 +33,6 @@ from typing import Mapping
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import expm
-from scipy.optimize import brentq
 
 from contin import CycleObject, HybridModel, NoSolution, Parameter, ParameterError
 
@@ -48,6 +46,18 @@ PARAMETERS = [
     Parameter("d", 1.0, "m", 0.0, 1e6, low_open=True, description="position of the stop"),
     Parameter("e", 0.8, "", 0.0, 1.0, description="coefficient of restitution"),
 ]
+
+
+def expm(a):
+    """scipy's matrix exponential, imported on first use (building the model needs no scipy)."""
+    from scipy.linalg import expm as _expm
+    return _expm(a)
+
+
+def brentq(*args, **kw):
+    """scipy's brentq, imported on first use."""
+    from scipy.optimize import brentq as _brentq
+    return _brentq(*args, **kw)
 
 
 def linear_response(v: Mapping[str, float]) -> tuple[float, float]:
