@@ -277,7 +277,8 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     model = system.model
     Y = np.array(tr.Y)
     U = Y[:, : system.n_u]
-    P = np.array([system.params(y) for y in Y])
+    P = np.tile(system.p, (len(Y), 1))
+    P[:, system.free_idx] = Y[:, system.n_u:]
     npts = len(Y)
     nobs = len(prob.observable_names)
     hi, lo, start, Hmin, stable, M, E = [], [], [], [], [], [], []
@@ -310,22 +311,18 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     hi, lo, start = np.hstack(hi), np.hstack(lo), np.hstack(start)
     stable, M, Hmin = np.concatenate(stable), np.vstack(M), np.concatenate(Hmin)
     E = np.hstack(E)
-    summaries: dict[str, list[float]] = {}
     stop_reason = tr.stop_reason
     # virtual points (a guard crossed inside a segment): keep the run around the seed
     bad = np.nonzero(Hmin < -1e-8)[0]
     first = int(bad[bad < seed].max()) + 1 if np.any(bad < seed) else 0
     keep = int(bad[bad >= seed].min()) if np.any(bad >= seed) else npts
-    for i in range(npts):
-        sc = prob.scalars(U[i])
-        for j, label in enumerate(prob.segment_labels):
-            sc[f"error:{label}"] = float(E[j, i])
-        for j, name in enumerate(prob.observable_names):
-            sc[f"{name}_max"] = float(hi[j, i])
-            sc[f"{name}_min"] = float(lo[j, i])
-            sc[f"{name}_start"] = float(start[j, i])
-        for key, v in sc.items():
-            summaries.setdefault(key, []).append(v)
+    summaries = dict(prob.scalar_columns(U))
+    for j, label in enumerate(prob.segment_labels):
+        summaries[f"error:{label}"] = E[j]
+    for j, name in enumerate(prob.observable_names):
+        summaries[f"{name}_max"] = hi[j]
+        summaries[f"{name}_min"] = lo[j]
+        summaries[f"{name}_start"] = start[j]
     labels = [""] * npts
     for ev in tr.events:
         labels[ev.index] = ev.label
@@ -338,7 +335,7 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     b = Branch(model=model.name, variant=model.variant, object=prob.obj_name, kind=prob.kind,
                free=system.free, parameter_names=list(model.parameters),
                unknown_names=prob.unknown_names, P=P[sl], U=U[sl],
-               summaries={k: np.array(v[sl]) for k, v in summaries.items()},
+               summaries={k: np.array(v[sl], float) for k, v in summaries.items()},
                stable=stable[sl], multipliers=M[sl],
                newton_iterations=tr.newton_iterations[sl], labels=labels[sl], special=[],
                stop_reason=stop_reason, problem=prob)

@@ -265,14 +265,18 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     while True:
         if len(Y) >= opts.max_points:
             return done("max_points", f"maximum number of points ({opts.max_points}) reached")
-        y_pred = y + ds * t * s
-        arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
         try:
-            z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol, opts.max_newton,
-                                       fused=t)
-            t_new = tangent(Jz, s, t)
-            turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
-            moved = np.linalg.norm((z - y_pred) / s)
+            # the whole step (prediction, fused Newton iterations, new tangent) in one call;
+            # a step that does not converge there is redone by Python Newton iterations
+            z, it, t_new, turn, moved, Mz, Xz, ok = system.step(y, t, ds, opts.newton_tol)
+            if not ok:
+                y_pred = y + ds * t * s
+                arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
+                z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol,
+                                           opts.max_newton)
+                t_new = tangent(Jz, s, t)
+                turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
+                moved = np.linalg.norm((z - y_pred) / s)
             if turn > opts.max_angle or moved > ds:
                 raise ConvergenceError(f"step left the branch (turn {turn:.3g} rad)")
         except ConvergenceError:

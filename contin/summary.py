@@ -22,20 +22,19 @@ def hermite_extrema(t: np.ndarray, g: np.ndarray, gd: np.ndarray) -> tuple[np.nd
         return hi, lo
     h = np.diff(t, axis=-1)
     g0, g1, d0, d1 = g[..., :-1], g[..., 1:], gd[..., :-1], gd[..., 1:]
-    # interior extrema lie where the rate changes sign between two samples
-    cand = (d0 * d1 <= 0) & (h > 0)
+    # interior extrema lie where the rate changes sign between two samples (not where it
+    # is zero at both: the cubic is then monotone between the samples)
+    cand = (d0 * d1 <= 0) & (h > 0) & ((d0 != 0) | (d1 != 0))
     if not np.any(cand):
         return hi, lo
-    idx = np.nonzero(cand)
-    g0, g1, h = g0[idx], g1[idx], h[idx]
-    _, ok, val = hermite_critical(g0, g1, d0[idx] * h, d1[idx] * h)
-    best_hi = np.full(g.shape[:-1], -np.inf)
-    best_lo = np.full(g.shape[:-1], np.inf)
-    owner = idx[:-1]
-    for k in range(3):
-        np.maximum.at(best_hi, owner, np.where(ok[k], val[k], -np.inf))
-        np.minimum.at(best_lo, owner, np.where(ok[k], val[k], np.inf))
-    return np.maximum(hi, best_hi), np.minimum(lo, best_lo)
+    # the critical points of the candidate intervals only, scattered back by the mask
+    _, ok, val = hermite_critical(g0[cand], g1[cand], d0[cand] * h[cand], d1[cand] * h[cand])
+    full = np.full((3,) + cand.shape, np.nan)
+    full[:, cand] = np.where(ok, val, np.nan)
+    with np.errstate(invalid="ignore"):
+        best_hi = np.fmax.reduce(np.fmax.reduce(full, axis=0), axis=-1)
+        best_lo = np.fmin.reduce(np.fmin.reduce(full, axis=0), axis=-1)
+    return np.fmax(hi, best_hi), np.fmin(lo, best_lo)
 
 
 def hermite_critical(g0: np.ndarray, g1: np.ndarray, m0: np.ndarray,

@@ -85,6 +85,8 @@ class System:
         self._kernel = compiled.Evaluator(self._kernel_fn)
         self._n_active = len(self.active)
         self._corrector: _Buffered | None = None
+        self._stepper: _Buffered | None = None
+        self._free_params = [self.model.parameters[n] for n in self.free]
 
     @property
     def monitors(self) -> list[Monitor]:
@@ -101,6 +103,9 @@ class System:
 
     def admissible(self, y: np.ndarray) -> str | None:
         """None if the parameters at ``y`` are allowed, else the reason they are not."""
+        if not self.model.constraints and all(
+                q.contains(float(v)) for q, v in zip(self._free_params, y[self.n_u:])):
+            return None         # the fixed parameters were checked when the system was made
         try:
             self.model.validate(self.model.pdict(self.params(y)))
         except ValueError as e:
@@ -145,12 +150,71 @@ class System:
             prev = step
         return z, k, J, M, X, False
 
-    def _corrector_function(self, iterations: int) -> ca.Function:
-        d, n_u = self.dim, self.n_u
-        y_pred, t, s = (ca.MX.sym(name, d) for name in ("y_pred", "t", "s"))
+    def step(self, y: np.ndarray, t: np.ndarray, ds: float, tol: float):
+        """One pseudo-arclength step from the point ``y`` with unit tangent ``t`` (scaled
+        unknowns) and step ``ds``, in one call of one CasADi function: the prediction
+        ``y + ds t s``, ``CORRECTOR_ITERATIONS`` Newton iterations on
+        ``[G(z); t.(z - y_pred)/s] = 0``, the new unit tangent (from the last Jacobian,
+        oriented along ``t``), the tangent's turn and the corrector's distance from the
+        prediction.
+
+        Returns ``(z, iterations, t_new, turn, moved, M, X, converged)``; where the call
+        did not converge (or gave non-finite numbers) the caller redoes the step by
+        Python Newton iterations from the prediction.
+        """
+        if self._stepper is None:
+            self._stepper = _Buffered(self._step_function(CORRECTOR_ITERATIONS))
+        k = CORRECTOR_ITERATIONS
+        out = self._stepper(y, t, ds, self.scale, self.p)
+        self.evaluations += k
+        d, n, m = self.dim, self.n_eq, self._n_active
+        z = out[:d]
+        steps = out[d:d + k]
+        t_new = out[d + k: 2 * d + k]
+        turn, moved = out[2 * d + k], out[2 * d + k + 1]
+        o = 2 * d + k + 2
+        M, X = out[o:o + m], out[o + m:]
+        ok = bool(np.all(np.isfinite(out[:o + m])))
+        if ok:
+            ok = False
+            bound = tol * (1.0 + float(np.max(np.abs(z / self.scale))))
+            prev = np.inf
+            for i, st in enumerate(steps):
+                theta = st / prev
+                if st <= bound or (i > 0 and theta < 0.5 and theta / (1 - theta) * st <= bound):
+                    ok = True
+                    break
+                prev = st
+        return z, k, t_new, float(turn), float(moved), M, X, ok
+
+    def _step_function(self, iterations: int) -> ca.Function:
+        d, n = self.dim, self.n_eq
+        y, t, s = (ca.MX.sym(name, d) for name in ("y", "t", "s"))
+        ds = ca.MX.sym("ds")
         p = ca.MX.sym("p", len(self.p))
+        y_pred = y + ds * t * s
+        z, steps, out = self._newton_mx(y_pred, t, s, p, iterations)
+        J = ca.reshape(out[n: n + n * d], n, d)
+        # the unit null vector of J (scaled), the last row fixing its component along t
+        A = ca.vertcat(J * ca.repmat(s.T, n, 1), t.T)
+        e = ca.vertcat(ca.DM.zeros(n), 1.0)
+        tn = ca.solve(A, e, "lapacklu")
+        tn = tn / ca.norm_2(tn)
+        turn = ca.acos(ca.fmax(-1.0, ca.fmin(1.0, ca.dot(tn, t))))
+        moved = ca.norm_2((z - y_pred) / s)
+        m = self._n_active
+        o = n + n * d
+        rest = out[o:o + m] if m else ca.MX(0, 1)
+        extra = out[o + m + m * d:]
+        return ca.Function("step", [y, t, ds, s, p],
+                           [ca.densify(ca.vertcat(z, *steps, tn, turn, moved, rest, extra))])
+
+    def _newton_mx(self, y_pred, t, s, p, iterations: int):
+        """``iterations`` Newton steps on the bordered system as MX, from ``y_pred``:
+        the last iterate, the scaled update sizes and the kernel output of the last
+        evaluation."""
+        d, n_u, n = self.dim, self.n_u, self.n_eq
         kernel = self._kernel_fn
-        n = self.n_eq
         slot = {i: j for j, i in enumerate(self.free_idx)}
         z = y_pred
         steps = []
@@ -165,6 +229,13 @@ class System:
             dz = -ca.solve(A, r, "lapacklu")
             z = z + dz
             steps.append(ca.mmax(ca.fabs(dz / s)))
+        return z, steps, out
+
+    def _corrector_function(self, iterations: int) -> ca.Function:
+        d = self.dim
+        y_pred, t, s = (ca.MX.sym(name, d) for name in ("y_pred", "t", "s"))
+        p = ca.MX.sym("p", len(self.p))
+        z, steps, out = self._newton_mx(y_pred, t, s, p, iterations)
         return ca.Function("corrector", [y_pred, t, s, p], [ca.densify(ca.vertcat(z, *steps, out))])
 
     def evaluate(self, y: np.ndarray):

@@ -181,6 +181,14 @@ class Problem:
         """Summaries read directly off ``u`` (period, segment times)."""
         return {}
 
+    def scalar_columns(self, U: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`scalars` of many points (rows of ``U``): one array per summary."""
+        out: dict[str, list[float]] = {}
+        for u in U:
+            for k, v in self.scalars(u).items():
+                out.setdefault(k, []).append(v)
+        return {k: np.array(v, float) for k, v in out.items()}
+
     # -- shared machinery ----------------------------------------------------------
     def kernel(self, free: tuple[int, ...], pinned: tuple[int, ...] = ()) -> ca.Function:
         """The hot-path function for free parameters ``free`` (indices) with monitors
@@ -314,21 +322,15 @@ class Problem:
         if self._point_fn is None:
             self._point_fn = compiled.cached(self.pointdata, *self._identity(), "pointdata")
         n = U.shape[0]
-        # fixed chunk sizes (powers of two up to CHUNK): a handful of mapped functions
-        # serves every branch length, and memory stays bounded
-        size = min(CHUNK, 1 << max(0, (n - 1).bit_length()))
-        if size not in self._batched:
-            self._batched[size] = _Batched(self._point_fn.map(size))
-        fn = self._batched[size]
-        parts = []
-        for a in range(0, n, size):
-            u, p = U[a:a + size], P[a:a + size]
-            pad = size - len(u)
-            if pad:                               # repeat the last point to fill the chunk
-                u = np.vstack([u, np.repeat(u[-1:], pad, 0)])
-                p = np.vstack([p, np.repeat(p[-1:], pad, 0)])
-            outs = fn(u, p)
-            if pad:
-                outs = [o[:, : o.shape[1] // size * (size - pad)] for o in outs]
-            parts.append(outs)
+        # chunks of CHUNK points, the rest in powers of two (a handful of mapped functions
+        # serves every branch length, none is evaluated on padding, memory stays bounded)
+        parts, a = [], 0
+        while a < n:
+            size = min(CHUNK, 1 << ((n - a).bit_length() - 1))
+            if size not in self._batched:
+                self._batched[size] = _Batched(self._point_fn.map(size))
+            parts.append(self._batched[size](U[a:a + size], P[a:a + size]))
+            a += size
+        if len(parts) == 1:
+            return parts[0]
         return [np.hstack([q[i] for q in parts]) for i in range(len(parts[0]))]

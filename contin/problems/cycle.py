@@ -160,3 +160,10 @@ class Cycle(Problem):
                zip(self.segment_labels, self.segment_time_index)}
         out["period"] = float(sum(u[j] for j in self.segment_time_index))
         return out
+
+    def scalar_columns(self, U: np.ndarray) -> dict[str, np.ndarray]:
+        U = np.atleast_2d(U)
+        out = {f"time:{label}": U[:, j].copy() for label, j in
+               zip(self.segment_labels, self.segment_time_index)}
+        out["period"] = U[:, self.segment_time_index].sum(axis=1)
+        return out

@@ -144,13 +144,20 @@ def interior_minimum(t: np.ndarray, s: np.ndarray, sd: np.ndarray,
     h = t1 - t0
     g0, g1 = s[..., :last], s[..., 1:last + 1]
     m0, m1 = sd[..., :last] * h, sd[..., 1:last + 1] * h
-    r, ok, v = hermite_critical(g0, g1, m0, m1)
-    ok &= h > 0
-    v = np.where(ok, v, np.inf)
-    tt = t0 + r * h
-    v = np.moveaxis(v, 0, -2).reshape(*v.shape[1:-1], -1)       # (..., 3 * intervals)
-    tt = np.moveaxis(np.broadcast_to(tt, r.shape), 0, -2).reshape(v.shape)
-    if v.shape[-1]:
+    # on [0, 1] the Hermite cubic is at least min(g0, g1) - 4/27 (|m0| + |m1|): only the
+    # intervals where that bound is below the nodes' minimum can hold the minimum
+    lb = np.minimum(g0, g1) - (4.0 / 27.0) * (np.abs(m0) + np.abs(m1))
+    cand = (h > 0) & (lb < (best[..., None] if n > 2 else np.inf))
+    if np.any(cand):
+        r, ok, v = hermite_critical(g0[cand], g1[cand], m0[cand], m1[cand])
+        tt = t0[cand] + r * h[cand]
+        v = np.where(ok, v, np.inf)
+        full_v = np.full((3,) + cand.shape, np.inf)
+        full_t = np.full((3,) + cand.shape, np.nan)
+        full_v[:, cand] = v
+        full_t[:, cand] = tt
+        v = np.moveaxis(full_v, 0, -2).reshape(*cand.shape[:-1], -1)       # (..., 3 * intervals)
+        tt = np.moveaxis(full_t, 0, -2).reshape(v.shape)
         j = np.argmin(v, axis=-1)
         vm = np.take_along_axis(v, j[..., None], -1)[..., 0]
         tm = np.take_along_axis(tt, j[..., None], -1)[..., 0]
