@@ -204,9 +204,17 @@ def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[f
 
 def watch_values(system: System, X: np.ndarray) -> np.ndarray:
     """Interior minimum of each watch of the problem at a point (from the kernel's extras)."""
-    if not system.problem.watches:
-        return np.zeros(0)
-    return system.problem.watch_minima(X)[0]
+    prob = system.problem
+    if not prob.watches:
+        return _NONE
+    c = len(prob.segment_modes)
+    lb = X[c:c + len(prob.watches)]
+    if lb.min() > 0:            # the kernel's lower bounds decide (NaN does not)
+        return lb
+    return prob.watch_minima(X)[0]
+
+
+_NONE = np.zeros(0)
 
 
 def _inside(system: System, z: np.ndarray, bounds: list[tuple[float, float]]) -> int | None:
@@ -245,6 +253,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     k0 = n_u
     prob = system.problem
     tol_err = prob.opts.tolerance
+    n_seg = prob.n_errors
     G, J, M, _, X = system.evaluate(y0)
     t = tangent(J, s, None)
     if along is not None:
@@ -284,8 +293,8 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 return done("corrector", f"corrector failed at {where(system, y)}")
             ds = max(opts.min_step, ds / 2)
             continue
-        err = prob.errors(Xz)
-        if np.any(~(err <= tol_err)):
+        err = Xz[:n_seg]
+        if n_seg and not err.max() <= tol_err:
             i = int(np.argmax(np.where(np.isfinite(err), err, np.inf)))
             return done("accuracy", f"integration error estimate {err[i]:.3g} of segment "
                         f"{prob.segment_labels[i]} above the tolerance {tol_err:g} at "

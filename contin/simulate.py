@@ -1,9 +1,12 @@
-"""Event-driven simulation of a hybrid model with scipy's ``solve_ivp``.
+"""Event-driven simulation of a hybrid model.
 
 Used to build initial guesses for the shooting problems (Newton then refines
-them) and for brute-force checks such as basins of attraction.  Vector
-fields, guards and resets come from the model declaration, as CasADi
-functions.
+them) and for brute-force checks.  Vector fields, guards and resets come from
+the model declaration, as CasADi functions.  Non-stiff segments are integrated
+by contin's own adaptive explicit extrapolation (:func:`_explicit_ivp`: the
+extrapolated midpoint rule of :mod:`contin.flow`, order 8, one CasADi call per
+step), so that a guess needs no scipy; stiff ones by scipy's Radau (imported only
+then).
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import numpy as np
 
 from .compiled import Evaluator
 from .errors import NoSolution
+from .flow import EXPLICIT, _step_function
 from .model import GrazingObject, HybridModel
 
 
@@ -47,6 +51,23 @@ class _Exits:
                                    ev(s.where) if s.where is not None else None, tr,
                                    ev(tr.reset) if tr is not None else None, s.direction)
         self.exits = [t.surface for t in model.exits(mode)]
+        self._field_sx = field
+        self._model = model
+        self._steppers: dict[float, Evaluator] = {}
+
+    def stepper(self, sign: float) -> Evaluator:
+        """``([x; h], p) -> [x(h); error estimate]``: one step of the extrapolated midpoint
+        rule (sequence :data:`SIM_SEQUENCE`) of ``sign * field``."""
+        if sign not in self._steppers:
+            m = self._model
+            fn = ca.Function("f", [m.x, m.psym], [sign * self._field_sx])
+            step = _step_function(lambda x, q: fn(x, q), self.n, m.psym.shape[0], SIM_SEQUENCE,
+                                  EXPLICIT)
+            xh = ca.SX.sym("xh", self.n + 1)
+            x1, err = step(xh[:self.n], xh[self.n], m.psym)
+            self._steppers[sign] = Evaluator(ca.Function("sim_step", [xh, m.psym],
+                                                         [ca.densify(ca.vertcat(x1, err))]))
+        return self._steppers[sign]
 
 
 def _fns(model: HybridModel, mode: str) -> _Exits:
@@ -71,6 +92,148 @@ class _Budget(Exception):
     pass
 
 
+#: Step-number sequence of the simulations' explicit extrapolation (order 8; its error
+#: estimate is that of the order-6 entry).
+SIM_SEQUENCE = (2, 4, 6, 8)
+#: Vector-field evaluations of one such step.
+_STEP_EVALUATIONS = sum(SIM_SEQUENCE) - len(SIM_SEQUENCE) + 1
+
+
+class _Dense:
+    """The solution between steps: the step function restarted at the preceding node
+    (exact to the integration's accuracy, unlike an interpolant)."""
+
+    def __init__(self, step, p: np.ndarray, t: list[float], y: list[np.ndarray]) -> None:
+        self._step, self._p, self._t, self._y = step, p, np.array(t), y
+
+    def __call__(self, tt: float) -> np.ndarray:
+        k = int(np.clip(np.searchsorted(self._t, tt, side="right") - 1, 0, len(self._t) - 1))
+        h = tt - self._t[k]
+        if h == 0:
+            return self._y[k].copy()
+        return self._step(np.append(self._y[k], h), self._p)[:-1]
+
+
+@dataclasses.dataclass
+class _Solution:
+    """What :func:`segment` reads of an integration (the subset of scipy's OdeResult)."""
+
+    t: np.ndarray
+    y: np.ndarray
+    t_events: list[np.ndarray]
+    y_events: list[np.ndarray]
+    sol: _Dense
+
+
+def _root(fun, a: float, b: float, fa: float, fb: float, xtol: float) -> float:
+    """A zero of ``fun`` in ``[a, b]`` (``fa``, ``fb`` of opposite signs or one zero) by the
+    Illinois variant of regula falsi, bisecting where it stalls."""
+    if fa == 0:
+        return a
+    if fb == 0:
+        return b
+    side = 0
+    for it in range(200):
+        c = b - fb * (b - a) / (fb - fa)
+        if not a < c < b and not b < c < a or it % 8 == 7:
+            c = 0.5 * (a + b)
+        fc = fun(c)
+        if fc == 0 or abs(b - a) <= xtol:
+            return c
+        if (fc > 0) == (fb > 0):
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        if abs(b - a) <= xtol:
+            return 0.5 * (a + b) if fa and fb else (a if fa == 0 else b)
+    return 0.5 * (a + b)
+
+
+def _explicit_ivp(step, p: np.ndarray, t0: float, t1: float, x0: np.ndarray, rtol: float,
+                  events: list, max_evaluations: int, h0: float = 0.0) -> _Solution:
+    """Integrate ``x' = field`` (the one ``step`` advances) from ``t0`` to ``t1`` with adaptive
+    steps (error estimate per step at most ``rtol``, relative to ``1 + |x|``), watching
+    ``events`` (callables ``(t, x)`` with ``terminal`` and ``direction`` as scipy's
+    ``solve_ivp`` reads them): a terminal one ends the integration at its zero.
+
+    Raises :class:`_Budget` after ``max_evaluations`` field evaluations and ValueError
+    where the states stop being finite.
+    """
+    x = np.asarray(x0, float)
+    t = t0
+    ts, xs = [t], [x]
+    vals = [float(e(t, x)) for e in events]
+    t_events = [[] for _ in events]
+    y_events = [[] for _ in events]
+    span = t1 - t0
+    h = span if span > 0 else 0.0
+    h = min(h, h0) if h0 > 0 else h
+    if not np.isfinite(h):
+        h = 1.0
+    used = 0
+    order = 2 * len(SIM_SEQUENCE) - 1        # the estimate's exponent in h
+    dense = _Dense(step, p, ts, xs)
+    while t < t1:
+        h = min(h, t1 - t)
+        out = step(np.append(x, h), p)
+        used += _STEP_EVALUATIONS
+        if used > max_evaluations:
+            raise _Budget
+        err = out[-1]
+        if not np.isfinite(err) or not np.all(np.isfinite(out[:-1])):
+            if h < 1e-12 * (1.0 + abs(t)):
+                raise ValueError("non-finite states")
+            h *= 0.25
+            continue
+        if err > rtol:
+            h *= max(0.2, 0.9 * (rtol / err) ** (1.0 / order))
+            if h < 1e-14 * (1.0 + abs(t)):
+                raise ValueError("step size underflow")
+            continue
+        x_new, t_new = out[:-1], t + h
+        new_vals = [float(e(t_new, x_new)) for e in events]
+        hit = None
+        for k, e in enumerate(events):
+            a, b = vals[k], new_vals[k]
+            up, down = a <= 0 <= b, a >= 0 >= b
+            d = e.direction
+            if a == b == 0 or not ((up and d > 0) or (down and d < 0) or ((up or down) and d == 0)):
+                continue
+            if a == 0:                       # left the zero at the step's start: not a crossing
+                continue
+            x_k = x
+            fun = lambda tt, e=e, x_k=x_k, t_k=t: float(e(tt, step(np.append(x_k, tt - t_k), p)[:-1]))
+            te = _root(fun, t, t_new, a, b, xtol=1e-14 * (1.0 + abs(t_new)))
+            ye = step(np.append(x, te - t), p)[:-1]
+            t_events[k].append(te)
+            y_events[k].append(ye)
+            if e.terminal and (hit is None or te < hit[0]):
+                hit = (te, ye)
+        if hit is not None:
+            # events after the terminal one did not happen
+            for k in range(len(events)):
+                while t_events[k] and t_events[k][-1] > hit[0]:
+                    t_events[k].pop()
+                    y_events[k].pop()
+            ts.append(hit[0])
+            xs.append(hit[1])
+            break
+        ts.append(t_new)
+        xs.append(x_new)
+        t, x, vals = t_new, x_new, new_vals
+        grow = 0.9 * (rtol / err) ** (1.0 / order) if err > 0 else 4.0
+        h *= min(4.0, max(0.2, grow))
+    dense._t = np.array(ts)
+    return _Solution(np.array(ts), np.array(xs).T, [np.array(v) for v in t_events],
+                     [np.array(v).reshape(-1, len(x)) for v in y_events], dense)
+
+
 def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, float],
             t_max: float, backward: bool = False, surface: str | Sequence[str] | None = None,
             rtol: float = 1e-11, atol: float = 1e-11, t0: float = 0.0,
@@ -87,9 +250,6 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
     is coming to rest at an equilibrium).  Returns the segment; ``ended_on`` is the
     surface crossed, None when ``t_max`` (s) passed without a crossing.
     """
-    from scipy.integrate import solve_ivp       # scipy only where a simulation runs
-    from scipy.optimize import brentq
-
     fx = _fns(model, mode)
     pv = model.pvec(values)
     x0 = np.asarray(x0, float)
@@ -176,9 +336,18 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
             rest.direction = -1
             extra.append(rest)
         try:
-            kw = {"jac": jac} if method == "Radau" else {}
-            sol = solve_ivp(rhs, (t_now, t_max), x, method=method, rtol=rtol, atol=atol,
-                            events=events + turns + extra, dense_output=bool(names), **kw)
+            if method == "Radau":
+                from scipy.integrate import solve_ivp       # scipy only for stiff segments
+                sol = solve_ivp(rhs, (t_now, t_max), x, method=method, rtol=rtol, atol=atol,
+                                events=events + turns + extra, dense_output=bool(names), jac=jac)
+            else:
+                f0 = float(np.max(np.abs(fx.field(x, pv))))
+                scale = 1.0 + float(np.max(np.abs(x)))
+                h0 = 0.05 * scale / f0 if f0 > 0 else np.inf
+                if rot > 0:
+                    h0 = min(h0, 0.5 / rot)
+                sol = _explicit_ivp(fx.stepper(sgn), pv, t_now, t_max, x, min(rtol, atol),
+                                    events + turns + extra, EXPLICIT_EVALUATIONS, h0)
         except _Budget:
             if method == "Radau":
                 break
@@ -189,42 +358,48 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
             break                               # non-finite states: the orbit escapes
         t, X = sol.t, sol.y
         m = len(names)
-        # the first crossing: a terminal event, or a turning point beyond a surface
-        best, best_name = np.inf, None
+        # the first crossing of each surface: a terminal event, or a turning point beyond it
+        found: list[tuple[float, int, str]] = []
         for k, name in enumerate(names):
-            if len(sol.t_events[k]) and sol.t_events[k][0] < best:
-                best, best_name = sol.t_events[k][0], name
+            first = sol.t_events[k][0] if len(sol.t_events[k]) else np.inf
             g1 = fx.surfaces[name][0]
             thr = 1e-9 * (1.0 + abs(float(g1(x, pv)[0])))
             for te, ye in zip(sol.t_events[m + k], sol.y_events[m + k]):
-                if te >= best:
+                if te >= first:
                     break
                 if te > t_now + 1e-9 and te > skip.get(name, -1.0) and \
                         dirs[k] * float(g1(ye, pv)[0]) > thr:
                     j = max(int(np.searchsorted(t, te)) - 1, 0)
                     h = lambda tt: float(g1(sol.sol(tt), pv)[0])
-                    try:
-                        tc = brentq(h, t[j], te, xtol=1e-14, rtol=1e-14)
-                    except ValueError:
+                    fa, fb = h(t[j]), h(te)
+                    if fa * fb > 0:
                         continue
-                    if tc < best:
-                        best, best_name = tc, name
+                    first = min(first, _root(h, t[j], te, fa, fb, xtol=1e-14 * (1.0 + abs(te))))
                     break
-        if best_name is None:
+            if np.isfinite(first):
+                found.append((first, k, name))
+        if not found:
             ts.append(t[1:])
             xs.append(X[:, 1:])
             break
+        found.sort()
+        best = found[0][0]
+        # surfaces crossed at the same time (e.g. one guard split by `where` conditions):
+        # the first that applies there
+        same = [name for te, _, name in found if te <= best + 1e-12 * (1.0 + abs(best))]
         xh = sol.sol(best) if sol.sol is not None else X[:, -1]
         keep = (t > t_now) & (t < best)
         ts.append(np.append(t[keep], best))
         xs.append(np.hstack([X[:, keep], xh[:, None]]))
-        where_fn = fx.surfaces[best_name][2]
-        if where_fn is not None and float(where_fn(xh, pv)[0]) < 0:
-            # not this surface here: go on from the crossing, ignoring it for a moment
+        applies = [name for name in same if fx.surfaces[name][2] is None
+                   or float(fx.surfaces[name][2](xh, pv)[0]) >= 0]
+        if not applies:
+            # none of these surfaces here: go on from the crossing, ignoring them for a moment
             x, t_now = xh, best
-            skip[best_name] = best + 1e-9 * (1.0 + abs(best))
+            for name in same:
+                skip[name] = best + 1e-9 * (1.0 + abs(best))
             continue
-        hit_name = best_name
+        hit_name = applies[0]
         break
     t = np.concatenate(ts)
     x = np.hstack(xs)

@@ -87,6 +87,7 @@ class System:
         self._corrector: _Buffered | None = None
         self._stepper: _Buffered | None = None
         self._free_params = [self.model.parameters[n] for n in self.free]
+        self._values = self.model.pdict(self.p)
 
     @property
     def monitors(self) -> list[Monitor]:
@@ -103,9 +104,18 @@ class System:
 
     def admissible(self, y: np.ndarray) -> str | None:
         """None if the parameters at ``y`` are allowed, else the reason they are not."""
-        if not self.model.constraints and all(
-                q.contains(float(v)) for q, v in zip(self._free_params, y[self.n_u:])):
-            return None         # the fixed parameters were checked when the system was made
+        if all(q.contains(float(v)) for q, v in zip(self._free_params, y[self.n_u:])):
+            # the fixed parameters were checked when the system was made: only the model's
+            # constraints remain
+            if not self.model.constraints:
+                return None
+            values = dict(self._values)
+            values.update(zip(self.free, map(float, y[self.n_u:])))
+            for c in self.model.constraints:
+                msg = c.check(values)
+                if msg:
+                    return msg
+            return None
         try:
             self.model.validate(self.model.pdict(self.params(y)))
         except ValueError as e:
@@ -154,9 +164,10 @@ class System:
         """One pseudo-arclength step from the point ``y`` with unit tangent ``t`` (scaled
         unknowns) and step ``ds``, in one call of one CasADi function: the prediction
         ``y + ds t s``, ``CORRECTOR_ITERATIONS`` Newton iterations on
-        ``[G(z); t.(z - y_pred)/s] = 0``, the new unit tangent (from the last Jacobian,
-        oriented along ``t``), the tangent's turn and the corrector's distance from the
-        prediction.
+        ``[G(z); t.(z - y_pred)/s] = 0`` with their convergence test (the scaled update,
+        or Deuflhard's estimate of the error left after it, below ``tol`` relative), the
+        new unit tangent (from the last Jacobian, oriented along ``t``), the tangent's
+        turn and the corrector's distance from the prediction.
 
         Returns ``(z, iterations, t_new, turn, moved, M, X, converged)``; where the call
         did not converge (or gave non-finite numbers) the caller redoes the step by
@@ -164,41 +175,24 @@ class System:
         """
         if self._stepper is None:
             self._stepper = _Buffered(self._step_function(CORRECTOR_ITERATIONS))
-        k = CORRECTOR_ITERATIONS
-        out = self._stepper(y, t, ds, self.scale, self.p)
-        self.evaluations += k
-        d, n, m = self.dim, self.n_eq, self._n_active
-        z = out[:d]
-        steps = out[d:d + k]
-        t_new = out[d + k: 2 * d + k]
-        turn, moved = out[2 * d + k], out[2 * d + k + 1]
-        o = 2 * d + k + 2
-        M, X = out[o:o + m], out[o + m:]
-        ok = bool(np.all(np.isfinite(out[:o + m])))
-        if ok:
-            ok = False
-            bound = tol * (1.0 + float(np.max(np.abs(z / self.scale))))
-            prev = np.inf
-            for i, st in enumerate(steps):
-                theta = st / prev
-                if st <= bound or (i > 0 and theta < 0.5 and theta / (1 - theta) * st <= bound):
-                    ok = True
-                    break
-                prev = st
-        return z, k, t_new, float(turn), float(moved), M, X, ok
+        out = self._stepper(y, t, ds, self.scale, self.p, tol)
+        self.evaluations += CORRECTOR_ITERATIONS
+        d, m = self.dim, self._n_active
+        o = 3 + 2 * d
+        return (out[3:3 + d], CORRECTOR_ITERATIONS, out[3 + d:o], out[1], out[2],
+                out[o:o + m], out[o + m:], out[0] > 0)
 
     def _step_function(self, iterations: int) -> ca.Function:
         d, n = self.dim, self.n_eq
         y, t, s = (ca.MX.sym(name, d) for name in ("y", "t", "s"))
-        ds = ca.MX.sym("ds")
+        ds, tol = ca.MX.sym("ds"), ca.MX.sym("tol")
         p = ca.MX.sym("p", len(self.p))
         y_pred = y + ds * t * s
         z, steps, out = self._newton_mx(y_pred, t, s, p, iterations)
         J = ca.reshape(out[n: n + n * d], n, d)
         # the unit null vector of J (scaled), the last row fixing its component along t
         A = ca.vertcat(J * ca.repmat(s.T, n, 1), t.T)
-        e = ca.vertcat(ca.DM.zeros(n), 1.0)
-        tn = ca.solve(A, e, "lapacklu")
+        tn = ca.solve(A, ca.vertcat(ca.DM.zeros(n), 1.0), "lapacklu")
         tn = tn / ca.norm_2(tn)
         turn = ca.acos(ca.fmax(-1.0, ca.fmin(1.0, ca.dot(tn, t))))
         moved = ca.norm_2((z - y_pred) / s)
@@ -206,8 +200,18 @@ class System:
         o = n + n * d
         rest = out[o:o + m] if m else ca.MX(0, 1)
         extra = out[o + m + m * d:]
-        return ca.Function("step", [y, t, ds, s, p],
-                           [ca.densify(ca.vertcat(z, *steps, tn, turn, moved, rest, extra))])
+        # the convergence test of pseudo_arclength._iterate, on the fused iterations
+        bound = tol * (1 + ca.mmax(ca.fabs(z / s)))
+        ok = steps[0] <= bound
+        for a, b in zip(steps[:-1], steps[1:]):
+            theta = b / a
+            ok = ca.logic_or(ok, ca.logic_or(b <= bound, ca.logic_and(
+                theta < 0.5, theta / (1 - theta) * b <= bound)))
+        body = ca.vertcat(turn, moved, z, tn, rest)
+        total = ca.sum1(ca.fabs(ca.vertcat(body, ca.vertcat(*steps))))
+        ok = ca.logic_and(ok, total - total == 0)      # every number finite
+        return ca.Function("step", [y, t, ds, s, p, tol],
+                           [ca.densify(ca.vertcat(ok, body, extra))])
 
     def _newton_mx(self, y_pred, t, s, p, iterations: int):
         """``iterations`` Newton steps on the bordered system as MX, from ``y_pred``:

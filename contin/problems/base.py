@@ -117,6 +117,7 @@ class Problem:
         u, ex = self._build()
         self.plan = tuple(self._plan or ())
         errors = ex.errors if ex.errors is not None else ca.SX(0, 1)
+        self.n_errors = int(errors.shape[0])        # the first extra outputs
         self.watches: list[Watch] = [w for w, *_ in (ex.watch or [])]
         self.watch_nodes = [int(v.shape[1]) for _, v, _, _ in (ex.watch or [])]
         bounds = [lower_bound_sx(t, v, r, w.own_exit) for w, v, r, t in (ex.watch or [])]
