@@ -63,25 +63,16 @@ class Trace:
 
 
 def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: int,
-           fused: np.ndarray | None = None):
+           prev: float = math.inf):
     """Solve ``[G(z); b(z)] = 0`` from ``z``; ``border(z, M, M_y) -> (value, gradient)``.
-
-    With ``fused`` (the unit tangent ``t`` of a pseudo-arclength step, whose border is
-    ``t . (z - z_start) / s``), the first iterations run in one call of the system's fused
-    corrector (:meth:`System.correct`); where they do not converge, the iterations here
-    start again from ``z``.
+    ``prev`` is the scaled size of the update that led to ``z`` when these iterations go
+    on from earlier ones (for the contraction estimate of the convergence test).
 
     Returns ``(z, iterations, G_y, M, X)`` with ``G_y``, the monitors ``M`` and the extra
     outputs ``X`` from the last evaluation (one update before ``z``: off by the order of
     that update, below the tolerance).  Convergence is judged on the scaled
     update.  Raises ConvergenceError.
     """
-    if fused is not None:
-        zf, done, J, M, X, ok = system.correct(z, fused, tol)
-        if ok:
-            return zf, done, J, M, X
-        # not converged in the fused iterations: Newton's method from the start, as without
-        # fusion (a hard step is decided exactly as before)
     last = {}
 
     def linear(z):
@@ -90,16 +81,16 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
         last.update(J=J, M=M, X=X)
         return np.vstack([J, bg]), np.concatenate([G, [b]])
 
-    z, it = _iterate(linear, z, system.scale, tol, max_iter)
+    z, it = _iterate(linear, z, system.scale, tol, max_iter, prev)
     return z, it, last["J"], last["M"], last["X"]
 
 
-def _iterate(linear, z: np.ndarray, s: np.ndarray, tol: float, max_iter: int):
+def _iterate(linear, z: np.ndarray, s: np.ndarray, tol: float, max_iter: int,
+             prev: float = math.inf):
     """Newton's method ``z <- z - A^-1 r`` with ``(A, r) = linear(z)``, converged on the
     update scaled by ``s`` (or Deuflhard's estimate of the error left after it,
     ``theta/(1-theta) |dz|`` with contraction ``theta = |dz|/|dz_prev|``).  Returns
     ``(z, iterations)``; raises ConvergenceError."""
-    prev = math.inf
     for it in range(1, max_iter + 1):
         A, r = linear(z)
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(r))):
@@ -112,7 +103,7 @@ def _iterate(linear, z: np.ndarray, s: np.ndarray, tol: float, max_iter: int):
         step = float(np.max(np.abs(dz / s)))
         bound = tol * (1.0 + float(np.max(np.abs(z / s))))
         theta = step / prev
-        if step <= bound or (it > 1 and theta < 0.5 and theta / (1 - theta) * step <= bound):
+        if step <= bound or (prev < math.inf and theta < 0.5 and theta / (1 - theta) * step <= bound):
             return z, it
         prev = step
     raise ConvergenceError(f"no convergence in {max_iter} iterations")
@@ -277,12 +268,22 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         try:
             # the whole step (prediction, fused Newton iterations, new tangent) in one call;
             # a step that does not converge there is redone by Python Newton iterations
-            z, it, t_new, turn, moved, Mz, Xz, ok = system.step(y, t, ds, opts.newton_tol)
-            if not ok:
+            z, it, t_new, turn, moved, Mz, Xz, state, last = system.step(
+                y, t, ds, opts.newton_tol, opts.max_newton)
+            if state != 1:
                 y_pred = y + ds * t * s
                 arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
-                z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol,
-                                           opts.max_newton)
+                if state == 0 and it >= opts.max_newton:
+                    raise ConvergenceError(f"no convergence in {opts.max_newton} iterations")
+                if state == 0:
+                    # not converged in the fused iterations: go on from their last iterate
+                    z, more, Jz, Mz, Xz = newton(system, z, arclength, opts.newton_tol,
+                                                 opts.max_newton - it, prev=last)
+                    it += more
+                else:
+                    # non-finite: Python iterations from the prediction decide
+                    z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol,
+                                               opts.max_newton)
                 t_new = tangent(Jz, s, t)
                 turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
                 moved = np.linalg.norm((z - y_pred) / s)

@@ -19,9 +19,10 @@ from .model import HybridModel
 from .problems.base import Monitor, Problem
 
 
-#: Newton iterations fused into one call of the corrector function (the pendulum's
-#: points converge in two; more are done by Python iterations after it).
-CORRECTOR_ITERATIONS = 2
+#: Most Newton iterations fused into one call of the step function (each after the first
+#: only where the previous did not converge: short-circuited); a step that needs more goes
+#: on with Python iterations from there.
+CORRECTOR_ITERATIONS = 4
 
 
 class _Buffered:
@@ -130,65 +131,81 @@ class System:
         e = o + m + m * d
         return G, J, out[o: o + m], out[o + m: e].reshape((m, d), order="F"), out[e:]
 
-    def correct(self, y_pred: np.ndarray, t: np.ndarray, tol: float):
-        """``CORRECTOR_ITERATIONS`` Newton iterations on ``[G(z); t.(z - y_pred)/s] = 0``
-        from ``y_pred`` in one call of one CasADi function (kernel evaluations, bordered
-        solves and updates fused; no Python work per iteration).
-
-        Returns ``(z, iterations, G_y, M, X, converged)`` as :func:`newton` does (the
-        derivatives and monitors from the last evaluation); ``converged`` says whether
-        the scaled update (or Deuflhard's estimate of the error left after it) met
-        ``tol``; if not, the caller goes on with Python Newton iterations from ``z``.
-        """
-        if self._corrector is None:
-            # an MX function around the (compiled or virtual-machine) kernel
-            self._corrector = _Buffered(self._corrector_function(CORRECTOR_ITERATIONS))
-        k = CORRECTOR_ITERATIONS
-        out = self._corrector(y_pred, t, self.scale, self.p)
-        self.evaluations += k
-        d = self.dim
-        z, steps = out[:d], out[d:d + k]
-        G, J, M, Mj, X = self._split(out[d + k:])
-        if not np.all(np.isfinite(out)):
-            return z, k, J, M, X, False
-        bound = tol * (1.0 + float(np.max(np.abs(z / self.scale))))
-        prev = np.inf
-        for i, step in enumerate(steps):
-            theta = step / prev
-            if step <= bound or (i > 0 and theta < 0.5 and theta / (1 - theta) * step <= bound):
-                return z, k, J, M, X, True
-            prev = step
-        return z, k, J, M, X, False
-
-    def step(self, y: np.ndarray, t: np.ndarray, ds: float, tol: float):
+    def step(self, y: np.ndarray, t: np.ndarray, ds: float, tol: float, max_iter: int):
         """One pseudo-arclength step from the point ``y`` with unit tangent ``t`` (scaled
         unknowns) and step ``ds``, in one call of one CasADi function: the prediction
-        ``y + ds t s``, ``CORRECTOR_ITERATIONS`` Newton iterations on
-        ``[G(z); t.(z - y_pred)/s] = 0`` with their convergence test (the scaled update,
-        or Deuflhard's estimate of the error left after it, below ``tol`` relative), the
-        new unit tangent (from the last Jacobian, oriented along ``t``), the tangent's
-        turn and the corrector's distance from the prediction.
+        ``y + ds t s``; up to ``CORRECTOR_ITERATIONS`` Newton iterations on
+        ``[G(z); t.(z - y_pred)/s] = 0`` (no more than ``max_iter``), each after the first
+        only where the test of
+        :func:`pseudo_arclength._iterate` (the scaled update, or Deuflhard's estimate of
+        the error left after it, below ``tol`` relative) has not yet been met; the new unit
+        tangent (from the last Jacobian, oriented along ``t``), the tangent's turn and the
+        corrector's distance from the prediction.
 
-        Returns ``(z, iterations, t_new, turn, moved, M, X, converged)``; where the call
-        did not converge (or gave non-finite numbers) the caller redoes the step by
-        Python Newton iterations from the prediction.
+        Returns ``(z, iterations, t_new, turn, moved, M, X, state, last)``: ``state`` is 1
+        where the iterations converged, 0 where they did not (``z`` is then the last
+        iterate and ``last`` the scaled size of its update, to go on from), -1 where they
+        gave non-finite numbers.
         """
         if self._stepper is None:
-            self._stepper = _Buffered(self._step_function(CORRECTOR_ITERATIONS))
-        out = self._stepper(y, t, ds, self.scale, self.p, tol)
-        self.evaluations += CORRECTOR_ITERATIONS
+            # one per problem and free-parameter set (building it costs more than a step)
+            cache = self.problem._steppers
+            key = (tuple(self.free_idx), tuple(self.pinned), len(self.p))
+            if key not in cache:
+                cache[key] = _Buffered(self._step_function(CORRECTOR_ITERATIONS))
+            self._stepper = cache[key]
+        try:
+            out = self._stepper(y, t, ds, self.scale, self.p, tol, max_iter)
+        except RuntimeError:            # a singular bordered matrix: Python's iterations decide
+            return (y, 0, t, 0.0, 0.0, None, None, -1, np.inf)
+        it = int(out[1])
+        self.evaluations += it
         d, m = self.dim, self._n_active
-        o = 3 + 2 * d
-        return (out[3:3 + d], CORRECTOR_ITERATIONS, out[3 + d:o], out[1], out[2],
-                out[o:o + m], out[o + m:], out[0] > 0)
+        o = 6 + 2 * d
+        state = 1 if out[0] > 0 else (0 if out[0] == 0 else -1)
+        return (out[6:6 + d], it, out[6 + d:o], out[3], out[4], out[o:o + m], out[o + m:],
+                state, out[5])
+
+    def _iteration_function(self) -> ca.Function:
+        """``(z, y_pred, t, s, p) -> [z_new; |dz/s|_inf; kernel(z)]``: one Newton iteration on
+        the bordered system, as an MX function around the kernel."""
+        d, n_u, n = self.dim, self.n_u, self.n_eq
+        z, y_pred, t, s = (ca.MX.sym(name, d) for name in ("z", "y_pred", "t", "s"))
+        p = ca.MX.sym("p", len(self.p))
+        slot = {i: j for j, i in enumerate(self.free_idx)}
+        pf = ca.vertcat(*[z[n_u + slot[i]] if i in slot else p[i] for i in range(len(self.p))])
+        out = ca.densify(self._kernel_fn(z[:n_u], pf))
+        J = ca.reshape(out[n: n + n * d], n, d)
+        A = ca.vertcat(J, (t / s).T)
+        r = ca.vertcat(out[:n], ca.dot(t, (z - y_pred) / s))
+        dz = -ca.solve(A, r, "lapacklu")
+        return ca.Function("newton_iteration", [z, y_pred, t, s, p],
+                           [ca.vertcat(z + dz, ca.mmax(ca.fabs(dz / s)), out)])
 
     def _step_function(self, iterations: int) -> ca.Function:
         d, n = self.dim, self.n_eq
         y, t, s = (ca.MX.sym(name, d) for name in ("y", "t", "s"))
-        ds, tol = ca.MX.sym("ds"), ca.MX.sym("tol")
+        ds, tol, kmax = ca.MX.sym("ds"), ca.MX.sym("tol"), ca.MX.sym("max_iter")
         p = ca.MX.sym("p", len(self.p))
         y_pred = y + ds * t * s
-        z, steps, out = self._newton_mx(y_pred, t, s, p, iterations)
+        newton = self._iteration_function()
+        v = newton(y_pred, y_pred, t, s, p)
+        bound = lambda z: tol * (1 + ca.mmax(ca.fabs(z / s)))
+        conv = v[d] <= bound(v[:d])
+        count = ca.MX(1)
+        for _ in range(iterations - 1):
+            prev = v[d]
+            # the next iteration only where the last did not converge and more are allowed
+            # (short-circuited)
+            stop = ca.logic_or(conv, count >= kmax)
+            v = ca.if_else(stop, v, newton(v[:d], y_pred, t, s, p), True)
+            st = v[d]
+            theta = st / prev
+            done = ca.logic_or(st <= bound(v[:d]), ca.logic_and(
+                theta < 0.5, theta / (1 - theta) * st <= bound(v[:d])))
+            count = count + ca.logic_not(stop)
+            conv = ca.logic_or(conv, ca.logic_and(ca.logic_not(stop), done))
+        z, last, out = v[:d], v[d], v[d + 1:]
         J = ca.reshape(out[n: n + n * d], n, d)
         # the unit null vector of J (scaled), the last row fixing its component along t
         A = ca.vertcat(J * ca.repmat(s.T, n, 1), t.T)
@@ -200,47 +217,12 @@ class System:
         o = n + n * d
         rest = out[o:o + m] if m else ca.MX(0, 1)
         extra = out[o + m + m * d:]
-        # the convergence test of pseudo_arclength._iterate, on the fused iterations
-        bound = tol * (1 + ca.mmax(ca.fabs(z / s)))
-        ok = steps[0] <= bound
-        for a, b in zip(steps[:-1], steps[1:]):
-            theta = b / a
-            ok = ca.logic_or(ok, ca.logic_or(b <= bound, ca.logic_and(
-                theta < 0.5, theta / (1 - theta) * b <= bound)))
-        body = ca.vertcat(turn, moved, z, tn, rest)
-        total = ca.sum1(ca.fabs(ca.vertcat(body, ca.vertcat(*steps))))
-        ok = ca.logic_and(ok, total - total == 0)      # every number finite
-        return ca.Function("step", [y, t, ds, s, p, tol],
-                           [ca.densify(ca.vertcat(ok, body, extra))])
-
-    def _newton_mx(self, y_pred, t, s, p, iterations: int):
-        """``iterations`` Newton steps on the bordered system as MX, from ``y_pred``:
-        the last iterate, the scaled update sizes and the kernel output of the last
-        evaluation."""
-        d, n_u, n = self.dim, self.n_u, self.n_eq
-        kernel = self._kernel_fn
-        slot = {i: j for j, i in enumerate(self.free_idx)}
-        z = y_pred
-        steps = []
-        out = None
-        for _ in range(iterations):
-            pf = ca.vertcat(*[z[n_u + slot[i]] if i in slot else p[i] for i in range(len(self.p))])
-            out = ca.densify(kernel(z[:n_u], pf))
-            G = out[:n]
-            J = ca.reshape(out[n: n + n * d], n, d)
-            A = ca.vertcat(J, (t / s).T)
-            r = ca.vertcat(G, ca.dot(t, (z - y_pred) / s))
-            dz = -ca.solve(A, r, "lapacklu")
-            z = z + dz
-            steps.append(ca.mmax(ca.fabs(dz / s)))
-        return z, steps, out
-
-    def _corrector_function(self, iterations: int) -> ca.Function:
-        d = self.dim
-        y_pred, t, s = (ca.MX.sym(name, d) for name in ("y_pred", "t", "s"))
-        p = ca.MX.sym("p", len(self.p))
-        z, steps, out = self._newton_mx(y_pred, t, s, p, iterations)
-        return ca.Function("corrector", [y_pred, t, s, p], [ca.densify(ca.vertcat(z, *steps, out))])
+        body = ca.vertcat(turn, moved, last, z, tn, rest)
+        total = ca.sum1(ca.fabs(body))
+        finite = total - total == 0
+        state = ca.if_else(finite, ca.if_else(conv, 1, 0), -1)
+        return ca.Function("step", [y, t, ds, s, p, tol, kmax],
+                           [ca.densify(ca.vertcat(state, count, ca.MX(0), body, extra))])
 
     def evaluate(self, y: np.ndarray):
         """``(G, G_y, M, M_y, X)`` at ``y`` for the active monitors (one CasADi call);

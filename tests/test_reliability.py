@@ -25,6 +25,7 @@ from contin import (Branch, ContinuationOptions, ConvergenceError, cli, continua
                     load_branches, pseudo_arclength as pal, save_branches)
 import contin.branch as branch_module
 from contin.models import drillstring
+from contin.system import System
 
 CONVS = R.CONVENTIONS
 OMEGA2_FOLD = 5.226288804945475          # closed form, k2 = 0 (reference/model.md)
@@ -92,18 +93,19 @@ def test_fold_found_with_constant_steps(conv, step, c1_fold):
 # ====================================================================== corrector failures
 SMALL = ContinuationOptions(max_step=0.01)     # enough points (and Newton calls) to cut into
 class FailingNewton:
-    """``pseudo_arclength.newton`` that, once armed, lets ``ok`` more calls through and then
+    """``pseudo_arclength.newton`` (and the fused step ``System.step``) that, once armed, lets ``ok`` more calls through and then
     fails every call (ConvergenceError), or raises KeyboardInterrupt once (one Ctrl-C)."""
 
     def __init__(self, ok: int, interrupt: bool = False):
         self.real = pal.newton
+        self.real_step = System.step
         self.ok = ok
         self.interrupt = interrupt
         self.armed = False
         self.calls = 0
         self.fired = 0
 
-    def __call__(self, *a, **k):
+    def _gate(self):
         if self.armed:
             self.calls += 1
             if self.calls > self.ok and not (self.interrupt and self.fired):
@@ -111,7 +113,15 @@ class FailingNewton:
                 if self.interrupt:
                     raise KeyboardInterrupt
                 raise ConvergenceError("forced failure")
+
+    def __call__(self, *a, **k):
+        self._gate()
         return self.real(*a, **k)
+
+    def step(self, system, *a, **k):
+        """The fused pseudo-arclength step (System.step), the other seam of the corrector."""
+        self._gate()
+        return self.real_step(system, *a, **k)
 
 
 @pytest.fixture
@@ -121,6 +131,7 @@ def failing(monkeypatch):
     def make(ok, interrupt=False, arm_in="branch", nth=1):
         fn = FailingNewton(ok, interrupt)
         monkeypatch.setattr(pal, "newton", fn)
+        monkeypatch.setattr(System, "step", lambda self, *a, **k: fn.step(self, *a, **k))
         real = getattr(continuation, arm_in)
         seen = [0]
 

@@ -125,6 +125,7 @@ class Problem:
         self._extra = ca.vertcat(*extra)
         self.n_extra = int(self._extra.shape[0])
         self._touch: dict[int, ca.Function] = {}
+        self._steppers: dict[tuple, object] = {}     # System's fused step functions (shared by clones)
         p = model.psym
         self.n = u.shape[0]
         F, M = ex.F, ex.M
