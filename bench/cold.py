@@ -31,6 +31,10 @@ def run(ctx: Context) -> dict[str, Any]:
         how, cmd = "fallback", [sys.executable, "-c", FALLBACK_CODE]
         notes.append("the `contin` script is missing: timed `python -c \"...locate_fold(...)\"` instead")
     base_env = dict(os.environ)
+    if base_env.pop("PYTHONDONTWRITEBYTECODE", None):
+        # a user's Python caches compiled bytecode; this machine's environment turns that off
+        # (every run would compile contin's sources again, ~0.1 s)
+        notes.append("PYTHONDONTWRITEBYTECODE unset for the timed runs (Python's default)")
     if base_env.get("CONTIN_COMPILE", "").strip().lower() == "off":
         notes.append("CONTIN_COMPILE=off: nothing is compiled, so 'empty' and 'warm' run the same code")
     tmp_dirs: list[Path] = []

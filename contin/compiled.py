@@ -56,6 +56,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from typing import Callable
+
 import casadi as ca
 import numpy as np
 
@@ -98,14 +100,16 @@ def cache_dir() -> Path:
 
 
 def source_hash() -> str:
-    """Hash of the source that shapes compiled functions (flow maps, problems, this
-    module) and CasADi's version: a change there invalidates the cache."""
+    """Hash of the source that shapes compiled functions (flow maps, problems, test
+    functions of bifurcations, this module) and CasADi's version: a change there
+    invalidates the cache (the cache key does not look at the built expressions, so that
+    a compiled function is found before they are built)."""
     global _SOURCE_HASH
     if _SOURCE_HASH is None:
         h = hashlib.sha256(ca.__version__.encode())
         root = Path(__file__).parent
         files = [root / "flow.py", root / "model.py", root / "compiled.py"] + \
-            sorted((root / "problems").glob("*.py"))
+            sorted((root / "problems").glob("*.py")) + sorted((root / "bifurcations").rglob("*.py"))
         for f in files:
             h.update(f.name.encode())
             h.update(f.read_bytes())
@@ -253,16 +257,24 @@ def _load(key: str, so: Path) -> ca.Function | None:
     return f
 
 
-def cached(fn: ca.Function, *key_parts: str) -> ca.Function:
+def cached(fn: ca.Function | Callable[[], ca.Function], *key_parts: str,
+           name: str | None = None) -> ca.Function:
     """``fn`` itself, or its compiled twin from the disk cache when there is one.
+
+    ``fn`` may be a function without arguments that builds the function (with ``name``
+    given): then it is built only where no compiled twin is found (building the
+    expressions of a large function costs more than loading its library).  The key
+    parts must identify the function (the model's fingerprint, the problem, the
+    options); contin's source hash is added.
 
     On a miss, starts (``background``) or runs (``sync``) the compilation for
     the next call; the result is numerically the same function.
     """
     m = mode()
+    build = fn if not isinstance(fn, ca.Function) else (lambda: fn)
     if m == "off":
-        return fn
-    key = key_of(*key_parts, fn.name(), str(fn.n_instructions()))
+        return build()
+    key = key_of(*key_parts, name if name is not None else fn.name())
     if key in _LOADED:
         return _LOADED[key]
     d = cache_dir()
@@ -271,15 +283,22 @@ def cached(fn: ca.Function, *key_parts: str) -> ca.Function:
         f = _load(key, so)
         if f is not None:
             return f
+    fn = build()
     if so.with_name(so.name + ".skip").exists():
         return fn
     try:
         d.mkdir(parents=True, exist_ok=True)
+        serialised = lambda: ca.Function(key, fn.sx_in(), fn.call(fn.sx_in())).serialize().encode()
         if m == "background" and (any(p.poll() is None for p in _SPAWNED)
                                   or slot_holder(d) is not None):
-            return fn                   # one compiler at a time; a later run compiles this
+            # one compiler at a time: queued for the running worker (or the next one), so
+            # that every function a command needs is compiled after its first run
+            queued = d / f"{QUEUE_PREFIX}{key}.casadi"
+            if not queued.exists():
+                _atomic_bytes(queued, serialised())
+            return fn
         src = d / f".{key}.{os.getpid()}.casadi"
-        _atomic_bytes(src, ca.Function(key, fn.sx_in(), fn.call(fn.sx_in())).serialize().encode())
+        _atomic_bytes(src, serialised())
         proc = _spawn(d, key, src, wait=m == "sync")
         if proc is None:
             src.unlink(missing_ok=True)
@@ -330,8 +349,32 @@ def _alive(pid: int, start: str) -> bool:
     return not start or _start_time(pid) == start
 
 
+#: Serialised functions waiting for a compiler (taken by the worker after its own build).
+QUEUE_PREFIX = ".queue-"
+
+
+def queued(d: Path) -> list[Path]:
+    """Functions waiting in the queue of cache folder ``d``."""
+    return sorted(d.glob(f"{QUEUE_PREFIX}*.casadi")) if d.is_dir() else []
+
+
+def build_queue(d: Path) -> int:
+    """Build every queued function of ``d`` (each claimed by renaming it first, so that two
+    workers never build the same one)."""
+    for q in queued(d):
+        key = q.name[len(QUEUE_PREFIX):-len(".casadi")]
+        mine = d / f".{key}.{os.getpid()}.casadi"
+        try:
+            os.rename(q, mine)
+        except OSError:
+            continue                # another worker took it
+        build(d, key, mine, wait=True)
+    return 0
+
+
 def pending(d: Path) -> list[Path]:
-    """Marks of builds started or running whose process is alive."""
+    """Marks of builds started or running whose process is alive (with the queue while a
+    worker runs that will take it)."""
     out = []
     for f in d.glob("*.so.lock") if d.is_dir() else []:
         try:
@@ -340,6 +383,8 @@ def pending(d: Path) -> list[Path]:
                 out.append(f)
         except (OSError, ValueError):
             continue
+    if out:
+        out += queued(d)
     return out
 
 
@@ -525,7 +570,8 @@ class Evaluator:
 
 def _worker(argv: list[str]) -> int:        # pragma: no cover - runs in a child process
     if argv[:1] == ["build"] and len(argv) == 5:
-        return build(Path(argv[1]), argv[2], Path(argv[3]), argv[4] == "wait")
+        rc = build(Path(argv[1]), argv[2], Path(argv[3]), argv[4] == "wait")
+        return rc or build_queue(Path(argv[1]))
     if argv[:1] == ["check"] and len(argv) == 4:
         return check(Path(argv[1]), argv[2], Path(argv[3]))
     print("usage: python -m contin.compiled build DIR KEY SRC wait|nowait | check SO KEY SRC",

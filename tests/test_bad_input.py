@@ -241,7 +241,9 @@ FILE_CASES = [
     ("blank.csv", "\n\n", ["blank.csv", "is empty"]),
     ("half.json", lambda d: (d / "ss.json").read_text()[:3000], ["half.json", "not valid JSON",
                                                                 "truncated"]),
-    ("half.csv", lambda d: (d / "ss.csv").read_text()[:2500], ["half.csv", "truncated or corrupt"]),
+    # cut in the middle of a data row (not at a byte count: row lengths follow the digits)
+    ("half.csv", lambda d: "".join((d / "ss.csv").read_text().splitlines(True)[:4])
+     + (d / "ss.csv").read_text().splitlines(True)[4][:200], ["half.csv", "truncated or corrupt"]),
     ("lines.csv", lambda d: "".join((d / "ss.csv").read_text().splitlines(True)[:4]),
      ["lines.csv", "truncated", "should have", "rows, the file has 3"]),
     ("header.csv", lambda d: (d / "ss.csv").read_text().splitlines(True)[0],

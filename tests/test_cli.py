@@ -404,12 +404,12 @@ def test_script_fold_json_and_bad_input():
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc to time the interrupt")
 def test_script_ctrl_c_exits_130(tmp_path):
     exe = contin_script()
-    # A fold curve with tiny steps (tens of seconds), interrupted once the process is past its
+    # A fold curve with tiny steps (minutes), interrupted once the process is past its
     # imports (measured in CPU time, so a loaded machine does not move the moment).  CasADi has
     # been seen to swallow a SIGINT that lands inside one of its calls (the run then
     # completes): one retry, at another moment, tells that apart from a CLI that ignores Ctrl-C.
     out_file = tmp_path / "partial.csv"
-    for cpu in (2.0, 1.5):
+    for cpu in (1.0, 0.8):
         p = subprocess.Popen([exe, "fold-curve", "drillstring", "--params", "k2", "Omega2",
                               "--from", "0", "--to", "0.9", "--max-step", "1e-6",
                               "--max-points", "100000", "--out", str(out_file)],

@@ -203,19 +203,22 @@ class Problem:
         """
         key = (tuple(free), tuple(pinned))
         if key not in self._kernels:
-            p = self._p
-            y = ca.vertcat(self._u, *[p[i] for i in free])
-            active = [k for k in range(self.n_monitors) if k not in pinned]
-            G = ca.vertcat(self._F, *[self._M[k] for k in pinned])
-            M = ca.vertcat(*[self._M[k] for k in active]) if active else ca.SX(0, 1)
-            # one Jacobian of the stacked outputs: the forward sweeps through the flow are shared
-            GM = ca.vertcat(G, M)
-            JGM = ca.jacobian(GM, y)
-            ng = G.shape[0]
-            out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]), self._extra)
             name = "kernel_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
-            fn = ca.Function(name, [self._u, p], [out])
-            self._kernels[key] = compiled.cached(fn, *self._identity(), f"kernel{key}")
+
+            def build() -> ca.Function:
+                p = self._p
+                y = ca.vertcat(self._u, *[p[i] for i in free])
+                active = [k for k in range(self.n_monitors) if k not in pinned]
+                G = ca.vertcat(self._F, *[self._M[k] for k in pinned])
+                M = ca.vertcat(*[self._M[k] for k in active]) if active else ca.SX(0, 1)
+                # one Jacobian of the stacked outputs: the forward sweeps through the flow are shared
+                GM = ca.vertcat(G, M)
+                JGM = ca.jacobian(GM, y)
+                ng = G.shape[0]
+                out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]), self._extra)
+                return ca.Function(name, [self._u, p], [out])
+            # the compiled kernel is looked up before its expressions are built
+            self._kernels[key] = compiled.cached(build, *self._identity(), f"kernel{key}", name=name)
         return self._kernels[key]
 
     def second_derivatives(self, free: tuple[int, ...]) -> ca.Function:
