@@ -696,3 +696,11 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
     b.meta.update({"curve_of": fold.label, "monitor": fold.monitor, "located_in": second,
                    "exists_side": fold.side})
     return b
+
+
+def switch(model: HybridModel, point: SpecialPoint, stop: float | None = None, **kw) -> Branch:
+    """The branch that emanates from a located special point (a Hopf point: the cycles born
+    there; a period doubling: the doubled cycle; a branch point: the other branch), followed
+    to ``stop``: see :func:`contin.switching.switch` for the keywords."""
+    from .switching import switch as _switch
+    return _switch(model, point, stop, **kw)

@@ -1,0 +1,177 @@
+"""Branch switching (``contin.switching.switch``) at Hopf points and branch points of
+equilibria, against closed forms of small normal forms; refusals of points that cannot be
+switched at.
+
+The period doubling of the impact oscillator is in ``test_switching_impact.py``.
+"""
+import math
+
+import numpy as np
+import pytest
+
+import bifurcation_models as bm
+from contin import FixedPointObject, HybridModel, OptionError, Parameter, continuation
+from contin.switching import switch
+
+
+def _hopf(model):
+    b = continuation.branch(model, "origin", "mu", -0.5, 0.5)
+    (h,) = b.special_points("hopf")
+    return b, h
+
+
+@pytest.mark.parametrize("a", [-1.0, 1.0])
+def test_hopf_to_cycles_of_the_normal_form_against_the_closed_form(a):
+    """``Z' = (mu + i w) Z + (a + i b)|Z|^2 Z`` (``Z = x + i y``): in polar coordinates
+    ``r' = mu r + a r^3``, ``theta' = w + b r^2``, so the cycles are the circles
+    ``r(mu) = sqrt(-mu / a)`` (for ``mu a < 0``: above the Hopf point ``mu = 0`` if
+    supercritical, ``a < 0``, below if subcritical) with period ``2 pi / (w + b r^2)``, which
+    is ``2 pi / w`` to first order.  The section ``y = 0`` (upwards) cuts them at ``(r, 0)``.
+    The switched branch must be that family, on the right side, starting at the requested
+    amplitude."""
+    b_, w = 0.5, 2.0
+    m = bm.hopf_normal_form(a=a, b=b_, w=w)
+    _, h = _hopf(m)
+    stop = 0.4 * (-a)
+    c = switch(m, h, stop, amplitude=0.01)
+    assert c.object == "cycle" and len(c) > 5
+    mu, x0, y0 = c.values(), c.U[:, 0], c.U[:, 1]
+    assert np.all(mu * a < 0)                                  # the side where cycles exist
+    assert abs(mu[-1] - stop) < 1e-12 and "bound" in c.stop_reason
+    r = np.sqrt(-mu / a)
+    assert np.max(np.abs(x0 - r)) < 1e-9
+    assert np.max(np.abs(y0)) < 1e-12
+    assert np.max(np.abs(c.summary("period") - 2 * math.pi / (w + b_ * r ** 2))) < 1e-9
+    # the first cycle: amplitude 0.01 from the equilibrium, period 2 pi / w to first order
+    assert abs(x0[0] - 0.01) < 1e-4
+    assert abs(c.summary("period")[0] - 2 * math.pi / w) < 1e-3
+    info = c.meta["switched_from"]
+    assert info["label"] == "hopf" and info["to"] == "cycle"
+    assert info["criticality"] == ("supercritical" if a < 0 else "subcritical")
+    assert abs(info["l1"] - 2 * a / w) < 1e-12
+    # stability: supercritical cycles are stable, subcritical ones unstable
+    assert np.all(c.stable[1:] == (a < 0))
+
+
+def test_hopf_to_cycles_of_the_bautin_normal_form_through_the_fold_of_cycles():
+    """Bautin ``r' = mu r + 2 r^3 - r^5``: subcritical Hopf at ``mu = 0`` (cycles for
+    ``mu < 0``), the small cycles ``s = r^2 = 1 - sqrt(1 + mu)`` grow to the fold of cycles at
+    ``mu = -1`` (``s = 1``) and return as the large ones ``s = 1 + sqrt(1 + mu)``.  A stop on
+    the other side of the Hopf point is refused without bounds; with bounds the branch runs
+    through the fold of cycles (located at -1) onto the large cycles."""
+    m = bm.bautin()
+    _, h = _hopf(m)
+    with pytest.raises(OptionError, match="other side"):
+        switch(m, h, 0.5)
+    c = switch(m, h, bounds=(-2.0, 0.3))
+    (f,) = c.special_points("cycle-fold")
+    assert abs(f.value + 1) < 1e-9
+    s = c.U[:, 0] ** 2
+    mu = c.values()
+    assert np.max(np.abs(mu - (s ** 2 - 2 * s))) < 1e-9        # mu + 2 s - s^2 = 0
+    assert abs(mu[-1] - 0.3) < 1e-12 and s[-1] > 1             # ends on the large cycles
+
+
+def _transcritical():
+    """``x' = x (mu - x - y)``, ``y' = -y + x^2``: the trivial branch ``x = y = 0`` and the
+    branch ``y = x^2``, ``mu = x + x^2`` cross at the branch point ``mu = 0`` (there
+    ``f_x = diag(mu, -1)`` is singular and ``f_mu = (x, 0) = 0``).  The second branch has a
+    fold at ``x = -1/2``, ``mu = -1/4`` (``dmu/dx = 1 + 2x = 0``)."""
+    m = HybridModel("transcritical", ["x", "y"], [Parameter("mu", -0.5, "", -10, 10)])
+    x, y = m.x[0], m.x[1]
+    mu = m.p["mu"]
+    m.add_mode("flow", [x * (mu - x - y), -y + x ** 2])
+    m.add_object(FixedPointObject("eq", "flow", lambda v: np.zeros(2)))
+    return m
+
+
+def _pitchfork():
+    """``x' = mu x - x^3 + x y``, ``y' = -y + 2 x^2``: symmetric under ``x -> -x``; the second
+    branch is ``y = 2 x^2``, ``mu = x^2 - y = -x^2`` (two halves, both at ``mu < 0``: a
+    subcritical pitchfork at ``mu = 0``)."""
+    m = HybridModel("pitchfork", ["x", "y"], [Parameter("mu", 0.5, "", -10, 10)])
+    x, y = m.x[0], m.x[1]
+    mu = m.p["mu"]
+    m.add_mode("flow", [mu * x - x ** 3 + x * y, -y + 2 * x ** 2])
+    m.add_object(FixedPointObject("eq", "flow", lambda v: np.zeros(2)))
+    return m
+
+
+def test_branch_point_transcritical_onto_the_other_branch():
+    m = _transcritical()
+    b = continuation.branch(m, "eq", "mu", -0.5, 0.5)
+    (bp,) = b.special_points("branch-point")
+    assert abs(bp.value) < 1e-12
+    with pytest.raises(OptionError, match="branch="):
+        switch(m, bp, 0.5)
+    c = switch(m, bp, bounds=(-0.5, 0.5), branch=b)
+    x, y, mu = c.U[:, 0], c.U[:, 1], c.values()
+    assert np.max(np.abs(y - x ** 2)) < 1e-10 and np.max(np.abs(mu - x - x ** 2)) < 1e-10
+    assert x.min() < -0.9 and x.max() > 0.3                    # both sides of the point
+    (f,) = c.special_points("fold")
+    assert abs(f.value + 0.25) < 1e-10 and abs(f.u[0] + 0.5) < 1e-8
+    (cross,) = c.special_points("branch-point")
+    assert np.max(np.abs(cross.u)) < 1e-14 and cross.value == bp.value
+    # with a stop above the point: only the half x > 0
+    up = switch(m, bp, 0.5, branch=b)
+    assert np.all(up.U[:, 0] >= 0) and abs(up.values().max() - 0.5) < 1e-12
+
+
+def test_branch_point_pitchfork_onto_both_halves():
+    m = _pitchfork()
+    b = continuation.branch(m, "eq", "mu", 0.5, -0.5)
+    (bp,) = b.special_points("branch-point")
+    c = switch(m, bp, -0.5, branch=b)
+    x, y, mu = c.U[:, 0], c.U[:, 1], c.values()
+    assert np.max(np.abs(y - 2 * x ** 2)) < 1e-10 and np.max(np.abs(mu + x ** 2)) < 1e-10
+    assert x.min() < -0.6 and x.max() > 0.6                    # both halves, to mu = -0.5
+    assert np.all(mu <= 1e-15)
+    assert np.sum(np.isclose(mu, -0.5, atol=1e-12)) == 2
+
+
+def test_points_that_cannot_be_switched_at_are_refused():
+    m = bm.cubic_fold()
+    b = continuation.branch(m, "equilibrium", "p", 0.0, 1.0)
+    (fold,) = b.special_points("fold")
+    with pytest.raises(OptionError, match="cannot switch at the 'fold' point"):
+        switch(m, fold, 0.5)
+    (end,) = b.special_points("end")
+    with pytest.raises(OptionError, match="'end'"):
+        switch(m, end, 0.5)
+    with pytest.raises(OptionError, match="SpecialPoint"):
+        switch(m, {"label": "hopf"}, 0.5)
+    # a Hopf point of a model without a smooth cycle object to switch onto
+    br = bm.brusselator()
+    h = continuation.branch(br, "equilibrium", "B", 2.0, 4.0).special_points("hopf")[0]
+    with pytest.raises(OptionError, match="no smooth cycle object"):
+        switch(br, h, 4.0)
+    # a Hopf point with no stop, or the point of another model
+    m2 = bm.hopf_normal_form()
+    _, h2 = _hopf(m2)
+    with pytest.raises(OptionError, match="stop is required"):
+        switch(m2, h2)
+    with pytest.raises(Exception, match="not an object of model"):
+        switch(m, h2, 0.5)
+    with pytest.raises(OptionError, match="amplitude"):
+        switch(m2, h2, 0.3, amplitude=-1.0)
+
+
+def test_a_fold_relabelled_by_hand_is_not_taken_for_a_branch_point():
+    """A real fold given the label ``branch-point``: the Jacobian ``[f_x f_p]`` has a
+    one-dimensional null space there, and the switch is refused instead of returning a
+    made-up branch."""
+    m = bm.cubic_fold()
+    b = continuation.branch(m, "equilibrium", "p", 0.0, 1.0)
+    (fold,) = b.special_points("fold")
+    import dataclasses
+    fake = dataclasses.replace(fold, label="branch-point")
+    with pytest.raises(OptionError, match="one-dimensional"):
+        switch(m, fake, 0.0, branch=b)
+
+
+def test_front_door_in_continuation():
+    m = bm.hopf_normal_form(a=-1.0)
+    _, h = _hopf(m)
+    c = continuation.switch(m, h, 0.1)
+    assert c.object == "cycle" and abs(c.values()[-1] - 0.1) < 1e-12
+    assert np.max(np.abs(c.U[:, 0] - np.sqrt(c.values()))) < 1e-9
