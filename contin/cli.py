@@ -98,7 +98,7 @@ class Command:
 #: extra subcommands registered in-process
 COMMANDS: list[Command] = []
 #: modules imported (if present) when the parser is built; each defines ``COMMANDS``
-PLUGINS = ("contin.cli_sweep",)
+PLUGINS = ("contin.cli_sweep", "contin.cli_switch")
 
 
 def _plugins() -> list:

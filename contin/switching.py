@@ -123,10 +123,10 @@ def _interval(model: HybridModel, param: str, start: float, stop, bounds, side: 
     stop = q.check(stop)
     model.validate({param: stop})
     if side and (stop - start) * side <= 0:
-        where = "above" if side > 0 else "below"
-        raise OptionError(f"switch: {what} starts at {param}={start:.10g} and leaves it "
-                          f"{where}; stop={stop:.10g} lies on the other side (pass "
-                          f"bounds=(low, high) to follow it beyond a turning point)")
+        raise OptionError(f"switch: {what} exists at {'higher' if side > 0 else 'lower'} "
+                          f"{param} (its first point: {param}={start:.10g}); stop={stop:.10g} "
+                          f"lies on the other side of the point (give bounds=(low, high), on the "
+                          f"command line --from A, to follow it through a turning point)")
     return min(start, stop), max(start, stop)
 
 
