@@ -175,3 +175,26 @@ def test_front_door_in_continuation():
     c = continuation.switch(m, h, 0.1)
     assert c.object == "cycle" and abs(c.values()[-1] - 0.1) < 1e-12
     assert np.max(np.abs(c.U[:, 0] - np.sqrt(c.values()))) < 1e-9
+
+
+def test_hopf_of_the_smooth_drillstring_onto_its_unstable_cycle_and_fold_of_cycles():
+    """``drillstring-smooth`` (physical, ``eps = 0.5``, ``vs = 1``): steady drilling gains
+    stability at a subcritical Hopf point (``alpha1 < 0``, ``l1 > 0``), so the unstable cycle
+    born there exists above it and grows until it meets the stable large oscillation at the
+    fold of cycles.  The switched branch must reach that fold where the scipy Poincare map
+    on ``w = Omega2`` has a double fixed point (``P(psi) = psi``, ``P'(psi) = 1``, Newton's
+    method in ``bifurcation_models``), with the first cycles unstable and of period
+    ``2 pi / omega`` to first order."""
+    from contin import ContinuationOptions
+    from contin.models import drillstring_smooth
+    m = drillstring_smooth.pendulum("physical", eps=0.5, vs=1.0)
+    b = continuation.branch(m, "fixed-point", "Omega2", 1.0, 8.0)
+    (h,) = b.special_points("hopf")
+    assert h.data["criticality"] == "subcritical"
+    # (a first cycle of amplitude 0.3 and few points past the fold: a lean test)
+    c = switch(m, h, 6.2, amplitude=0.3, options=ContinuationOptions(max_step=1.0, max_points=45))
+    assert np.all(c.values() > h.value) and not c.stable[0]
+    assert abs(c.summary("period")[0] - h.data["period"]) < 2e-2 * h.data["period"]
+    (f,) = c.special_points("cycle-fold")
+    om, psi = bm.smooth_drillstring_cycle_fold(dict(m.values), f.u[0] + 0.01, f.value + 0.001)
+    assert abs(f.value - om) < 1e-8 and abs(f.u[0] - psi) < 1e-6
