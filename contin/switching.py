@@ -48,6 +48,7 @@ import numpy as np
 from . import continuation as cont
 from . import pseudo_arclength as pal
 from .branch import Branch, SpecialPoint
+from .bifurcations import fold as fold_mod
 from .bifurcations import hopf as hopf_mod
 from .bifurcations import period_doubling as pd_mod
 from .errors import ConvergenceError, NoSolution, OptionError, ParameterError
@@ -425,34 +426,18 @@ def _known_tangent(branch: Branch, point: SpecialPoint, param: str) -> np.ndarra
     return t / np.linalg.norm(t)
 
 
-def _abe_tangents(system: System, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """The two tangents (unit, unscaled) of the branches through the branch point ``y``, by
-    the algebraic bifurcation equation, and the relative size of the smallest singular value."""
+def _abe_tangents(system: System, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two tangents (unit, unscaled) of the branches through the branch point ``y``
+    (:func:`contin.bifurcations.fold.branch_tangents` with the problem's exact second
+    derivatives)."""
     _, J, _, _, _ = system.evaluate(y)
-    U, s, Vt = np.linalg.svd(J)
-    smallest = float(s[-1] / s[0]) if s[0] > 0 else 0.0
-    if not smallest <= NULL_TOL:
-        raise OptionError(f"switch: the null space of the Jacobian is one-dimensional there "
-                          f"(smallest singular value {smallest:.2g} of the largest): a fold, not a "
-                          f"branch point")
-    N = Vt[-2:].T
-    psi = U[:, -1]
     d = system.dim
-    prob = system.problem
-    H = np.array(prob.second_derivatives(tuple(system.free_idx))(y[: system.n_u], system.params(y)))
-    H = H.reshape(system.n_eq, d, d)
-    Hpsi = np.einsum("i,ijk->jk", psi, H)
-    C = N.T @ Hpsi @ N
-    C = (C + C.T) / 2
-    lam, Q = np.linalg.eigh(C)
-    scale = float(np.max(np.abs(lam))) or 1.0
-    if not (lam[0] < -1e-8 * scale and lam[1] > 1e-8 * scale):
-        raise OptionError(f"switch: the algebraic bifurcation equation has no two real roots "
-                          f"(eigenvalues {lam[0]:.3g}, {lam[1]:.3g}): not a simple branch point")
-    a = np.array([math.sqrt(lam[1]), math.sqrt(-lam[0])])
-    t1 = N @ (Q @ np.array([a[0], a[1]]))
-    t2 = N @ (Q @ np.array([a[0], -a[1]]))
-    return t1 / np.linalg.norm(t1), t2 / np.linalg.norm(t2), smallest
+    H = np.array(system.problem.second_derivatives(tuple(system.free_idx))(
+        y[: system.n_u], system.params(y))).reshape(system.n_eq, d, d)
+    try:
+        return fold_mod.branch_tangents(J, H, NULL_TOL)
+    except ValueError as e:
+        raise OptionError(f"switch: {e}") from None
 
 
 def _join_halves(back: pal.Trace | None, middle: np.ndarray, ahead: pal.Trace | None,
@@ -492,7 +477,7 @@ def _from_branch_point(model, point, stop, branch, amplitude, bounds, options,
     values = _values(model, point)
     system = System(prob, values, [param], spans={param: 1.0})
     ystar = system.pack(np.asarray(point.u, float))
-    t1, t2, _ = _abe_tangents(system, ystar)
+    t1, t2 = _abe_tangents(system, ystar)
     known = _known_tangent(branch, point, param)
     c1, c2 = abs(t1 @ known), abs(t2 @ known)
     if max(c1, c2) < 0.8:

@@ -198,3 +198,31 @@ def test_hopf_of_the_smooth_drillstring_onto_its_unstable_cycle_and_fold_of_cycl
     (f,) = c.special_points("cycle-fold")
     om, psi = bm.smooth_drillstring_cycle_fold(dict(m.values), f.u[0] + 0.01, f.value + 0.001)
     assert abs(f.value - om) < 1e-8 and abs(f.u[0] - psi) < 1e-6
+
+
+def test_branch_tangents_of_the_algebraic_bifurcation_equation():
+    """``G(x, mu) = mu x - x^2`` at the origin: ``G_y = [0, 0]``, ``G_yy = [[-2, 1], [1, 0]]``;
+    the branches are ``x = 0`` (tangent ``(0, 1)``) and ``x = mu`` (tangent ``(1, 1)/sqrt 2``).
+    Under the linear change of unknowns ``y = T z`` the tangents map as ``T^-1 t`` (checked
+    with a random ``T``).  A regular Jacobian is refused, and so is an isolated point
+    (``G = x^2 + mu^2``: no real root)."""
+    from contin.bifurcations.fold import branch_tangents
+
+    def same(a, b):
+        return min(np.linalg.norm(a - b), np.linalg.norm(a + b)) < 1e-12
+
+    J = np.zeros((1, 2))
+    H = np.array([[[-2.0, 1.0], [1.0, 0.0]]])
+    t1, t2 = branch_tangents(J, H)
+    want = [np.array([0.0, 1.0]), np.array([1.0, 1.0]) / math.sqrt(2)]
+    assert (same(t1, want[0]) and same(t2, want[1])) or (same(t1, want[1]) and same(t2, want[0]))
+    T = np.random.default_rng(1).normal(size=(2, 2))
+    s1, s2 = branch_tangents(J @ T, np.einsum("ijk,jl,km->ilm", H, T, T))
+    for s in (s1, s2):
+        back = T @ s
+        back /= np.linalg.norm(back)
+        assert same(back, want[0]) or same(back, want[1])
+    with pytest.raises(ValueError, match="one-dimensional"):
+        branch_tangents(np.array([[1.0, 0.0]]), H)
+    with pytest.raises(ValueError, match="no two real roots"):
+        branch_tangents(J, np.array([[[2.0, 0.0], [0.0, 2.0]]]))
