@@ -226,3 +226,30 @@ def test_branch_tangents_of_the_algebraic_bifurcation_equation():
         branch_tangents(np.array([[1.0, 0.0]]), H)
     with pytest.raises(ValueError, match="no two real roots"):
         branch_tangents(J, np.array([[[2.0, 0.0], [0.0, 2.0]]]))
+
+
+def test_period_doubling_of_the_rossler_cycle_onto_the_doubled_orbit():
+    """Rossler (``a = b = 0.2``): the period-1 orbit flips near ``c = 2.8324``; the switched
+    branch (the smooth signature ``[(flow, section)]`` run twice) is checked by scipy at three
+    points: from the branch's start on the section ``y = 0`` (upwards) the orbit's second
+    crossing returns to it after the branch's period, its first crossing does not, and near
+    the flip the period is twice the period-1 orbit's."""
+    from scipy.integrate import solve_ivp
+    m = bm.rossler(2.5)
+    b = continuation.branch(m, "cycle", "c", 2.5, 3.0)
+    (pd,) = b.special_points("period-doubling")
+    c = switch(m, pd, 3.5)
+    assert c.object == "cycle-doubled" and c.labels[0] == "period-doubling"
+    assert np.all(c.values()[1:] > pd.value) and abs(c.values()[-1] - 3.5) < 1e-12
+    assert abs(c.summary("period")[1] - 2 * pd.period) < 1e-3
+    for i in (1, len(c) // 2, len(c) - 1):
+        cv = float(c.values()[i])
+        x0, T = c.U[i, :3], c.summary("period")[i]
+        ev = lambda t, s: s[1] if t > 1e-3 else 1.0      # noqa: E731 (not the start itself)
+        ev.direction = 1
+        sol = solve_ivp(bm._rossler_rhs(cv), (0, 1.5 * T), x0, method="DOP853", rtol=1e-12,
+                        atol=1e-13, events=ev)
+        t_cross, x_cross = sol.t_events[0], sol.y_events[0]
+        assert len(t_cross) >= 2
+        assert abs(t_cross[1] - T) < 1e-7 and np.max(np.abs(x_cross[1] - x0)) < 1e-7
+        assert np.max(np.abs(x_cross[0] - x0)) > 1e-2
