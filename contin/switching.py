@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Mapping
+import numbers
 
 import casadi as ca
 import numpy as np
@@ -107,10 +107,12 @@ def _unknowns(model: HybridModel, obj: str) -> int:
     return -1
 
 
-def _interval(model: HybridModel, param: str, start: float, stop, bounds, side: int,
+def _interval(model: HybridModel, point: SpecialPoint, start: float, stop, bounds, side: int,
               what: str) -> tuple[float, float]:
-    """The interval ``[lo, hi]`` of ``param`` the switched branch is followed over: ``bounds``,
-    else from the start value ``start`` to ``stop``, which must lie on the side ``side``."""
+    """The interval ``[lo, hi]`` of the point's parameter the switched branch is followed
+    over: ``bounds``, else from the start value ``start`` to ``stop``, which must lie on the
+    side ``side`` (0: either)."""
+    param = point.free[0]
     q = model.parameters[param]
     if bounds is not None:
         lo, hi = cont._interval(model, param, bounds, "switch")
@@ -121,8 +123,12 @@ def _interval(model: HybridModel, param: str, start: float, stop, bounds, side: 
     if stop is None:
         raise OptionError(f"switch: stop is required (the value of {param} where the switched "
                           f"branch ends), or bounds=(low, high)")
-    stop = q.check(stop)
-    model.validate({param: stop})
+    if isinstance(stop, (bool, np.bool_)) or not isinstance(stop, numbers.Real):
+        raise OptionError(f"switch: stop must be a number (a value of {param}), got {stop!r}")
+    stop = q.check(float(stop))
+    _values(model, point, **{param: stop})
+    if stop == start:
+        raise OptionError(f"switch: stop={stop:.10g} is where the switched branch starts")
     if side and (stop - start) * side <= 0:
         raise OptionError(f"switch: {what} exists at {'higher' if side > 0 else 'lower'} "
                           f"{param} (its first point: {param}={start:.10g}); stop={stop:.10g} "
@@ -216,7 +222,7 @@ def _from_hopf(model, point, stop, obj, amplitude, bounds, options, integration)
     z2 = (h / (2 * reach)) ** 2
     dmu = -nf.omega * nf.l1 * z2 / nf.alpha1
     pstart = point.value + dmu
-    lo, hi = _interval(model, param, pstart, stop, bounds, side,
+    lo, hi = _interval(model, point, pstart, stop, bounds, side,
                        f"the cycle branch of {cyc} born at the Hopf point {param}={point.value:.10g}")
     values = _values(model, point, **{param: pstart})
     surf = model.surfaces[model.signature(model.objects[cyc])[0][1]]
@@ -391,7 +397,7 @@ def _from_doubling(model, point, stop, obj, amplitude, bounds, options, integrat
         swap = float(np.max(np.abs(np.concatenate([w[nu:2 * nu], w[:nu]]) - z[:2 * nu])))
     pz = float(sys2.params(z)[model.index(param)])
     side = int(np.sign(pz - pstar))
-    lo, hi = _interval(model, param, pz, stop, bounds, side,
+    lo, hi = _interval(model, point, pz, stop, bounds, side,
                        f"the doubled cycle {obj2} born at the period doubling {param}={pstar:.10g}")
     system, y0 = _accept(sys2, z, _border(phi, ystar, float(phi @ (z - ystar))), options,
                          f"the first doubled orbit of {obj2}")
@@ -497,15 +503,8 @@ def _from_branch_point(model, point, stop, branch, amplitude, bounds, options,
             continue
         starts.append(z)
     pz = [None if z is None else float(z[-1]) for z in starts]
-    if bounds is None:
-        if stop is None:
-            raise OptionError(f"switch: stop is required (the value of {param} where the switched "
-                              f"branch ends), or bounds=(low, high)")
-        stop_ = model.parameters[param].check(stop)
-        model.validate({param: stop_})
-        lo, hi = min(pstar, stop_), max(pstar, stop_)
-    else:
-        lo, hi = cont._interval(model, param, bounds, "switch")
+    lo, hi = _interval(model, point, pstar, stop, bounds, 0,
+                       f"the other branch through the branch point {param}={pstar:.10g}")
     halves = []
     for z, p in zip(starts, pz):
         slack = 1e-12 * max(1.0, abs(lo), abs(hi))
