@@ -196,7 +196,7 @@ def hopf_cycle_object(model: HybridModel, mode: str, obj: str | None = None) -> 
 def _from_hopf(model, point, stop, obj, amplitude, bounds, options, integration) -> Branch:
     decl = model.objects[point.object]
     if not isinstance(decl, FixedPointObject):
-        raise _refuse(point, "a Hopf point of a cycle is not one of a fixed point")
+        raise _refuse(point, f"its object {point.object} is not a fixed point")
     cyc = hopf_cycle_object(model, decl.mode, obj)
     param = point.free[0]
     k = model.index(param)
@@ -241,14 +241,17 @@ def _from_hopf(model, point, stop, obj, amplitude, bounds, options, integration)
     except NoSolution as e:
         raise NoSolution(f"switch: no cycle of {cyc} near the first-order cycle of amplitude "
                          f"{h:g} at {param}={pstart:.10g} ({e}); try another amplitude") from None
-    # the solution must be the cycle born here: near the predicted orbit and period
+    # the solution must be the cycle born here: its section point about as far from the
+    # equilibrium as the first-order cycle's, its period near 2 pi / omega
     base = nf.x + nf.dx * dmu
+    want = float(np.linalg.norm(xs - base))
     got = float(np.linalg.norm(y0[: len(xs)] - base))
     Tgot = float(y0[len(xs)])
-    if not (0.3 * h <= got <= 3 * h and abs(Tgot - T) <= 0.3 * T):
+    if not (0.3 * want <= got <= 3 * want and abs(Tgot - T) <= 0.3 * T):
         raise NoSolution(f"switch: Newton's method left the cycle born at the Hopf point "
-                         f"(distance {got:.3g} from the equilibrium for amplitude {h:.3g}, period "
-                         f"{Tgot:.6g} for {T:.6g}); try a smaller amplitude")
+                         f"(its point on the section at distance {got:.3g} from the equilibrium "
+                         f"for {want:.3g} at first order, period {Tgot:.6g} for {T:.6g}); try a "
+                         f"smaller amplitude")
     final, tr = cont._run(system, y0, float(side), [(lo, hi)], options)
     b = cont._make_branch(final, tr)
     return _meta(b, point, to=cyc, amplitude=h, start=pstart, l1=nf.l1, alpha1=nf.alpha1,
@@ -300,6 +303,7 @@ def _direction(system: System, z: np.ndarray, away: np.ndarray) -> float:
                          "value (it cannot be oriented by the parameter)")
     return float(np.sign(t[k]))
 
+
 def doubled_object(model: HybridModel, obj: str) -> tuple[HybridModel, str]:
     """The model and the name of the cycle object whose signature is ``obj``'s run twice:
     the model's own where it declares one, else a copy of the model with a derived
@@ -325,7 +329,7 @@ def _border(direction: np.ndarray, y0: np.ndarray, eps: float):
 def _from_doubling(model, point, stop, obj, amplitude, bounds, options, integration) -> Branch:
     decl = model.objects[point.object]
     if not isinstance(decl, CycleObject):
-        raise _refuse(point, "a period doubling of a fixed point does not exist")
+        raise _refuse(point, f"its object {point.object} is not a cycle")
     param = point.free[0]
     values = _values(model, point)
     # the flip point refined on the original problem (regular there: the multiplier is -1)
@@ -384,8 +388,9 @@ def _from_doubling(model, point, stop, obj, amplitude, bounds, options, integrat
             continue
         gap = float(np.linalg.norm(z[:nu] - z[nu:2 * nu]))
         sols.append(z if gap > 0.25 * math.sqrt(2) * eps else None)
+    sign = 1.0
     if sols[0] is None:
-        sols = sols[::-1]
+        sols, sign = sols[::-1], -1.0
     z = sols[0]
     if z is None:
         raise NoSolution(f"switch: no doubled orbit of {obj2} at distance {eps:g} from the period "
@@ -401,7 +406,7 @@ def _from_doubling(model, point, stop, obj, amplitude, bounds, options, integrat
                        f"the doubled cycle {obj2} born at the period doubling {param}={pstar:.10g}")
     system, y0 = _accept(sys2, z, _border(phi, ystar, float(phi @ (z - ystar))), options,
                          f"the first doubled orbit of {obj2}")
-    direction = _direction(system, y0, phi)
+    direction = _direction(system, y0, sign * phi)
     final, tr = cont._run(system, y0, direction, [(lo, hi)], options)
     # the branch starts at the flip point: the original orbit run twice
     start = np.append(np.concatenate([u1, u1]), pstar)
@@ -501,7 +506,9 @@ def _from_branch_point(model, point, stop, branch, amplitude, bounds, options,
         except ConvergenceError:
             starts.append(None)
             continue
-        starts.append(z)
+        # on the new branch, not fallen back onto the old one
+        near = np.linalg.norm(z - (ystar + sign * eps * new)) <= 0.5 * eps
+        starts.append(z if near else None)
     pz = [None if z is None else float(z[-1]) for z in starts]
     lo, hi = _interval(model, point, pstar, stop, bounds, 0,
                        f"the other branch through the branch point {param}={pstar:.10g}")
