@@ -63,25 +63,16 @@ class Trace:
 
 
 def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: int,
-           fused: np.ndarray | None = None):
+           prev: float = math.inf):
     """Solve ``[G(z); b(z)] = 0`` from ``z``; ``border(z, M, M_y) -> (value, gradient)``.
-
-    With ``fused`` (the unit tangent ``t`` of a pseudo-arclength step, whose border is
-    ``t . (z - z_start) / s``), the first iterations run in one call of the system's fused
-    corrector (:meth:`System.correct`); where they do not converge, the iterations here
-    start again from ``z``.
+    ``prev`` is the scaled size of the update that led to ``z`` when these iterations go
+    on from earlier ones (for the contraction estimate of the convergence test).
 
     Returns ``(z, iterations, G_y, M, X)`` with ``G_y``, the monitors ``M`` and the extra
     outputs ``X`` from the last evaluation (one update before ``z``: off by the order of
     that update, below the tolerance).  Convergence is judged on the scaled
     update.  Raises ConvergenceError.
     """
-    if fused is not None:
-        zf, done, J, M, X, ok = system.correct(z, fused, tol)
-        if ok:
-            return zf, done, J, M, X
-        # not converged in the fused iterations: Newton's method from the start, as without
-        # fusion (a hard step is decided exactly as before)
     last = {}
 
     def linear(z):
@@ -90,16 +81,16 @@ def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: 
         last.update(J=J, M=M, X=X)
         return np.vstack([J, bg]), np.concatenate([G, [b]])
 
-    z, it = _iterate(linear, z, system.scale, tol, max_iter)
+    z, it = _iterate(linear, z, system.scale, tol, max_iter, prev)
     return z, it, last["J"], last["M"], last["X"]
 
 
-def _iterate(linear, z: np.ndarray, s: np.ndarray, tol: float, max_iter: int):
+def _iterate(linear, z: np.ndarray, s: np.ndarray, tol: float, max_iter: int,
+             prev: float = math.inf):
     """Newton's method ``z <- z - A^-1 r`` with ``(A, r) = linear(z)``, converged on the
     update scaled by ``s`` (or Deuflhard's estimate of the error left after it,
     ``theta/(1-theta) |dz|`` with contraction ``theta = |dz|/|dz_prev|``).  Returns
     ``(z, iterations)``; raises ConvergenceError."""
-    prev = math.inf
     for it in range(1, max_iter + 1):
         A, r = linear(z)
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(r))):
@@ -112,7 +103,7 @@ def _iterate(linear, z: np.ndarray, s: np.ndarray, tol: float, max_iter: int):
         step = float(np.max(np.abs(dz / s)))
         bound = tol * (1.0 + float(np.max(np.abs(z / s))))
         theta = step / prev
-        if step <= bound or (it > 1 and theta < 0.5 and theta / (1 - theta) * step <= bound):
+        if step <= bound or (prev < math.inf and theta < 0.5 and theta / (1 - theta) * step <= bound):
             return z, it
         prev = step
     raise ConvergenceError(f"no convergence in {max_iter} iterations")
@@ -204,9 +195,17 @@ def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[f
 
 def watch_values(system: System, X: np.ndarray) -> np.ndarray:
     """Interior minimum of each watch of the problem at a point (from the kernel's extras)."""
-    if not system.problem.watches:
-        return np.zeros(0)
-    return system.problem.watch_minima(X)[0]
+    prob = system.problem
+    if not prob.watches:
+        return _NONE
+    c = len(prob.segment_modes)
+    lb = X[c:c + len(prob.watches)]
+    if lb.min() > 0:            # the kernel's lower bounds decide (NaN does not)
+        return lb
+    return prob.watch_minima(X)[0]
+
+
+_NONE = np.zeros(0)
 
 
 def _inside(system: System, z: np.ndarray, bounds: list[tuple[float, float]]) -> int | None:
@@ -245,6 +244,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     k0 = n_u
     prob = system.problem
     tol_err = prob.opts.tolerance
+    n_seg = prob.n_errors
     G, J, M, _, X = system.evaluate(y0)
     t = tangent(J, s, None)
     if along is not None:
@@ -265,14 +265,28 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     while True:
         if len(Y) >= opts.max_points:
             return done("max_points", f"maximum number of points ({opts.max_points}) reached")
-        y_pred = y + ds * t * s
-        arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
         try:
-            z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol, opts.max_newton,
-                                       fused=t)
-            t_new = tangent(Jz, s, t)
-            turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
-            moved = np.linalg.norm((z - y_pred) / s)
+            # the whole step (prediction, fused Newton iterations, new tangent) in one call;
+            # a step that does not converge there is redone by Python Newton iterations
+            z, it, t_new, turn, moved, Mz, Xz, state, last = system.step(
+                y, t, ds, opts.newton_tol, opts.max_newton)
+            if state != 1:
+                y_pred = y + ds * t * s
+                arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
+                if state == 0 and it >= opts.max_newton:
+                    raise ConvergenceError(f"no convergence in {opts.max_newton} iterations")
+                if state == 0:
+                    # not converged in the fused iterations: go on from their last iterate
+                    z, more, Jz, Mz, Xz = newton(system, z, arclength, opts.newton_tol,
+                                                 opts.max_newton - it, prev=last)
+                    it += more
+                else:
+                    # non-finite: Python iterations from the prediction decide
+                    z, it, Jz, Mz, Xz = newton(system, y_pred, arclength, opts.newton_tol,
+                                               opts.max_newton)
+                t_new = tangent(Jz, s, t)
+                turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
+                moved = np.linalg.norm((z - y_pred) / s)
             if turn > opts.max_angle or moved > ds:
                 raise ConvergenceError(f"step left the branch (turn {turn:.3g} rad)")
         except ConvergenceError:
@@ -280,8 +294,8 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 return done("corrector", f"corrector failed at {where(system, y)}")
             ds = max(opts.min_step, ds / 2)
             continue
-        err = prob.errors(Xz)
-        if np.any(~(err <= tol_err)):
+        err = Xz[:n_seg]
+        if n_seg and not err.max() <= tol_err:
             i = int(np.argmax(np.where(np.isfinite(err), err, np.inf)))
             return done("accuracy", f"integration error estimate {err[i]:.3g} of segment "
                         f"{prob.segment_labels[i]} above the tolerance {tol_err:g} at "
