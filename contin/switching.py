@@ -153,10 +153,17 @@ def _amplitude(amplitude, default: float) -> float:
 
 
 def _meta(b: Branch, point: SpecialPoint, **facts) -> Branch:
+    """``b.meta["switched_from"]``: the point and the facts of the switch (JSON: numbers as
+    floats, a non-finite one as None)."""
+    def plain(v):
+        if isinstance(v, (bool, str)) or v is None:
+            return v
+        v = float(v)
+        return v if math.isfinite(v) else None
+
     b.meta["switched_from"] = {"label": point.label, "object": point.object,
                                "param": point.free[0], "value": float(point.value),
-                               **{k: (float(v) if isinstance(v, (int, float, np.floating)) and
-                                      not isinstance(v, bool) else v) for k, v in facts.items()}}
+                               **{k: plain(v) for k, v in facts.items()}}
     return b
 
 
