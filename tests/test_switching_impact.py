@@ -145,3 +145,21 @@ def test_stop_on_the_wrong_side_of_the_flip_is_refused(switched):
     m, _, pd, _ = switched
     with pytest.raises(OptionError, match="other side"):
         switch(m, pd, 0.95)
+
+
+def test_the_doubled_branch_file_loads_with_the_derived_model(switched, tmp_path):
+    """The switched branch is of a derived object (``one-doubled``): its file is refused by
+    the original model and loads with ``doubled_object``'s, stored solutions re-checked."""
+    from contin import FileFormatError, load_branches
+    from contin.switching import doubled_object
+    m, _, _, c = switched
+    path = tmp_path / "doubled.json"
+    c.save(path)
+    with pytest.raises(FileFormatError, match="one-doubled"):
+        load_branches(path, model=m)
+    m2, name = doubled_object(m, "one")
+    assert name == "one-doubled" and "one-doubled" not in m.objects
+    (back,) = load_branches(path, model=m2)
+    assert np.array_equal(back.U, c.U) and back.meta["switched_from"]["to"] == "one-doubled"
+    segments = back.orbit(len(back) // 2, model=m2)
+    assert [mode for mode, _, _ in segments] == ["free"] * 4
