@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from . import special as _special
 from .errors import FileFormatError, ModelError
 
 FORMAT = "contin-branch"
@@ -32,6 +33,8 @@ META = ["model", "variant", "object", "kind", "free", "stop_reason", "meta", "sp
 #: first row the number of branches (a file cut at the end of a line is then detected)
 COUNTS = ["rows", "branches"]
 VERSION = 1
+#: CSV column of a special point's data (JSON; absent from files written before it)
+DATA = "special_data"
 
 
 @dataclasses.dataclass
@@ -164,6 +167,17 @@ def _dec(v: Any) -> float:
         raise FileFormatError(f"branch file is corrupt: {v!r} is not a number") from None
 
 
+def _data(value: Any) -> dict | None:
+    """A special point's data as read from a file (None where the file has none)."""
+    if value is None:
+        return None
+    _expect(isinstance(value, dict), f"special point data must be an object, got {value!r}")
+    try:
+        return _special.decode(value)
+    except (ValueError, TypeError, KeyError) as e:
+        raise FileFormatError(f"branch file is corrupt: special point data ({e})") from None
+
+
 def _expect(ok: bool, message: str) -> None:
     if not ok:
         raise FileFormatError(f"branch file is inconsistent: {message}")
@@ -254,24 +268,79 @@ class Branch:
         """Special points, all or those with ``label``."""
         return [s for s in self.special if label is None or s.label == label]
 
-    def _special(self, i: int, label: str, kind: str, message: str, monitor: str) -> SpecialPoint:
+    def _special(self, i: int, label: str, kind: str, message: str, monitor: str,
+                 data: dict | None = None) -> SpecialPoint:
+        """The special point at row ``i``; ``data`` as read from a file, else computed
+        from the branch's problem (a ``"label"``, ``"kind"`` or ``"message"`` entry of
+        the computed data renames the point)."""
         k = self.parameter_names.index(self.free[0])
         side = 0
         if len(self) > 1 and i in (0, len(self) - 1):      # an end: the object lies inwards
             j = 1 if i == 0 else i - 1
             side = int(np.sign(self.P[j, k] - self.P[i, k]))
-        data = {}
-        prob = self._problem
-        if prob is not None and monitor and hasattr(prob, "special_data"):
-            # facts about the point from its problem (e.g. a Hopf point's Lyapunov
-            # coefficient); a "label" entry renames it (a neutral saddle is no Hopf point)
-            data = prob.special_data(monitor, self.U[i], prob.model.pvec(self.parameters_at(i)),
-                                     self.free)
+        if data is None:
+            data = self._special_data(i, monitor)
             label = data.pop("label", label)
+            kind = data.pop("kind", kind)
             message = data.pop("message", message)
             self.labels[i] = label
         return SpecialPoint(label, kind, i, self.parameters_at(i), self.point_summary(i), message,
-                            self.object, list(self.free), monitor, self.U[i].copy(), side, data)
+                            self.object, list(self.free), monitor, self.U[i].copy(), side, dict(data))
+
+    def _special_data(self, i: int, monitor: str) -> dict:
+        """Facts about the point at row ``i`` from its problem: e.g. a Hopf point's Lyapunov
+        coefficient, a cycle's critical multiplier and its eigenvector; the zero-amplitude
+        end of a smooth cycle branch is a Hopf point (see :mod:`contin.special`)."""
+        from . import special
+        prob = self._problem
+        if prob is None or not monitor:
+            return {}
+        p = prob.model.pvec(self.parameters_at(i))
+        if hasattr(prob, "special_data"):
+            data = dict(prob.special_data(monitor, self.U[i], p, self.free))
+        elif prob.kind == "cycle":
+            data = special.cycle_data(prob, monitor, self.U[i], p)
+        else:
+            data = {}
+        if prob.kind == "cycle" and monitor.startswith("transversality[") and "label" not in data:
+            hopf = special.hopf_end(prob, self.U[i], p, self.free)
+            if hopf is not None:
+                row = hopf.pop("_row", None)
+                if row is not None:
+                    self._hopf_row(i, *row)
+                data.update(hopf)
+        return data
+
+    def _hopf_row(self, i: int, u: np.ndarray, p: np.ndarray) -> None:
+        """Row ``i`` replaced by the zero-amplitude cycle at a Hopf point: unknowns ``u``
+        (the equilibrium and ``T = 2 pi / omega``), parameters ``p`` (the model's order);
+        its summaries, multipliers (``exp(lambda T)``) and stability from them."""
+        from . import special
+        from .problems.base import observables_function
+        prob = self._problem
+        model = prob.model
+        names = list(model.parameters)
+        self.P[i] = [p[names.index(n)] for n in self.parameter_names]
+        self.U[i] = u
+        n = len(model.state_names)
+        x, T = u[:n], float(sum(u[j] for j in prob.segment_time_index))
+        for key, v in prob.scalars(u).items():
+            if key in self.summaries:
+                self.summaries[key][i] = v
+        if prob.observable_names:
+            g = np.array(observables_function(model, prob.segment_modes[0])(x, p)[0], float).ravel()
+            for name, v in zip(prob.observable_names, g):
+                for end in ("max", "min", "start"):
+                    if f"{name}_{end}" in self.summaries:
+                        self.summaries[f"{name}_{end}"][i] = v
+        mu = np.exp(np.linalg.eigvals(special._jacobian(prob, x, p)) * T)
+        t = int(np.argmin(np.abs(mu - 1.0)))
+        rest = np.delete(mu, t)
+        rest = rest[np.argsort(-np.abs(rest))]
+        row = np.concatenate([[mu[t]], rest])
+        if self.multipliers.shape[1] == len(row):
+            self.multipliers[i] = row
+        self.stable[i] = False           # a multiplier pair on the unit circle
 
     def parameters_at(self, i: int) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.parameter_names, self.P[i])}
@@ -376,7 +445,8 @@ class Branch:
             },
             "summaries": {k: [_enc(v) for v in a] for k, a in self.summaries.items()},
             "special_points": [{"label": s.label, "kind": s.kind, "index": s.index,
-                                "message": s.message, "monitor": s.monitor} for s in self.special],
+                                "message": s.message, "monitor": s.monitor,
+                                "data": _special.encode(s.data)} for s in self.special],
         }
 
     @classmethod
@@ -454,7 +524,7 @@ class Branch:
                 for key in ("label", "kind", "message"):
                     _expect(isinstance(sp[key], str), f"special point {key} must be a string")
                 b.special.append(b._special(i, sp["label"], sp["kind"], sp["message"],
-                                            str(sp.get("monitor", ""))))
+                                            str(sp.get("monitor", "")), _data(sp.get("data"))))
         except KeyError as e:
             raise FileFormatError(f"branch file is incomplete (missing {e})") from None
         except (TypeError, ValueError, IndexError, AttributeError) as e:
@@ -472,7 +542,7 @@ class Branch:
         for j in range(self.multipliers.shape[1]):
             mcols += [f"multiplier{j + 1}_re", f"multiplier{j + 1}_im"]
         header = (pcols + [f"s:{k}" for k in self.summaries] + ["stable", "label", "newton_iterations"]
-                  + [f"u:{n}" for n in self.unknown_names] + mcols + META)
+                  + [f"u:{n}" for n in self.unknown_names] + mcols + [DATA] + META)
         special = {s.index: s for s in self.special}
         rows = []
         for i in range(len(self)):
@@ -489,7 +559,8 @@ class Branch:
                       "kind": self.kind, "free": " ".join(self.free),
                       "stop_reason": self.stop_reason if i == 0 else "",
                       "meta": json.dumps(self.meta, sort_keys=True) if i == 0 else "",
-                      "special": f"{sp.kind}|{sp.monitor}|{sp.message}" if sp else ""})
+                      "special": f"{sp.kind}|{sp.monitor}|{sp.message}" if sp else "",
+                      DATA: json.dumps(_special.encode(sp.data), sort_keys=True) if sp else ""})
             rows.append(r)
         return header, rows
 
@@ -521,7 +592,12 @@ class Branch:
         for i, r in enumerate(body):
             if r["special"]:
                 kind, monitor, msg = r["special"].split("|", 2)
-                b.special.append(b._special(i, r["label"], kind, msg, monitor))
+                text = r.get(DATA, "")
+                try:
+                    data = _data(json.loads(text)) if text else None
+                except json.JSONDecodeError as e:
+                    raise FileFormatError(f"special-point data of row {i + 1} is not JSON ({e.msg})") from None
+                b.special.append(b._special(i, r["label"], kind, msg, monitor, data))
         return b
 
     @classmethod
