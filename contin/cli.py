@@ -55,6 +55,7 @@ import importlib
 import importlib.util
 import json
 import math
+import numbers
 import os
 import re
 import signal
@@ -67,7 +68,7 @@ from pathlib import Path
 from collections.abc import Mapping
 from typing import Callable, Sequence
 
-from . import __version__
+from . import __version__, special
 from .errors import (ContinError, ConvergenceError, FileFormatError, ModelError, NoSolution,
                      OptionError, ParameterError)
 
@@ -787,9 +788,10 @@ def cmd_fold(args) -> int:
     if args.start is not None:
         _check_range(args.param, args.start, args.stop)
         bounds = (min(args.start, args.stop), max(args.start, args.stop))
+    obj = _object_for(model, args.label, args.object)
     with _Progress(not getattr(args, "quiet", False)) as progress:
         progress.set(f"contin: locating in {args.param}")
-        point = _locate(model, args.param, args.label, args.object, bounds)
+        point = _locate(model, args.param, args.label, obj, bounds)
     if _SIGNAL.seen:        # a signal ended a search direction early: the result may be another
         raise KeyboardInterrupt
     times = _segment_times(point)
@@ -802,6 +804,8 @@ def cmd_fold(args) -> int:
             d["slip_time"] = kept
         d.update({"period": float(point.period), "object": point.object,
                   "label": point.label, "segment_times": times})
+        d.update({"kind": point.kind, "monitor": point.monitor, "message": point.message,
+                  "data": special.plain(getattr(point, "data", {}))})
         print(json.dumps(d))
         return EXIT_OK
     others = ", ".join(f"{k}={_fmt(v)}" for k, v in point.parameters.items() if k != args.param)
@@ -814,7 +818,40 @@ def cmd_fold(args) -> int:
     print(f"  at {others}")
     side = _side_text(getattr(point, "side", 0), args.param)
     print(f"  {point.message}" + (f"; {point.object} exists {side}" if side else ""))
+    facts = _data_text(getattr(point, "data", {}))
+    if facts:
+        print(f"  data: {facts}")
     return EXIT_OK
+
+
+def _object_for(model, label: str | None, obj: str | None) -> str | None:
+    """The object searched: ``obj``, or for a label only equilibria have (``hopf``) the
+    model's first fixed-point object (else the engine's default, the first cycle)."""
+    if obj is not None or label not in EQUILIBRIUM_LABELS:
+        return obj
+    from .model import FixedPointObject
+    fixed = [n for n, d in model.objects.items() if isinstance(d, FixedPointObject)]
+    if not fixed:
+        raise ParameterError(f"model {model.name} declares no fixed-point object for a {label} "
+                             f"point; pass --object (objects: {', '.join(model.objects)})")
+    return fixed[0]
+
+
+#: labels of special points of equilibria only (their default object is a fixed point)
+EQUILIBRIUM_LABELS = ("hopf", "neutral-saddle")
+
+
+def _data_text(data: dict) -> str:
+    """A special point's scalar data in one line (``l1=..., frequency=...``)."""
+    parts = []
+    for k, v in (data or {}).items():
+        if isinstance(v, bool) or isinstance(v, str):
+            parts.append(f"{k}={v}")
+        elif isinstance(v, numbers.Real):
+            parts.append(f"{k}={_fmt(float(v))}")
+        elif isinstance(v, numbers.Complex):
+            parts.append(f"{k}={_fmt(v.real)}{v.imag:+.10g}i")
+    return ", ".join(parts)
 
 
 def cmd_fold_curve(args) -> int:
@@ -833,7 +870,7 @@ def cmd_fold_curve(args) -> int:
     with _Progress(not args.quiet) as progress:
         progress.set(f"contin: locating in {p2}")
         try:
-            point = _locate(model, p2, args.label, args.object, None)
+            point = _locate(model, p2, args.label, _object_for(model, args.label, args.object), None)
         except NoSolution:
             if _SIGNAL.seen:            # the search was cut short: nothing to write
                 raise KeyboardInterrupt from None
@@ -867,6 +904,10 @@ def cmd_fold_curve(args) -> int:
     if side in (-1, 1):
         print(f"  {point.object} exists {'below' if side < 0 else 'above'} the curve "
               f"({_side_text(side, p2)})")
+    for sp in curve.special:
+        if sp.kind != "bound":
+            print(f"  {sp.label} at {p1}={_fmt(sp.parameters[p1])}, {p2}={_fmt(sp.parameters[p2])}: "
+                  f"{sp.message}")
     print(f"  stop reason: {curve.stop_reason}")
     print(f"wrote {out}")
     if plot is not None:

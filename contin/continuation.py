@@ -592,43 +592,19 @@ def curve(model: HybridModel, point: SpecialPoint, param: str,
           bounds: tuple[float, float] | None = None, direction: int = 0,
           options: ContinuationOptions | None = None,
           integration: IntegrationOptions | None = None) -> Branch:
-    """A located special point (a tangency, grazing or non-smooth fold) continued in a
-    second parameter: see :func:`fold_curve`."""
-    return fold_curve(model, point, param, bounds, direction, options, integration)
+    """A located special point (fold, Hopf, fold of cycles, period doubling, torus,
+    grazing or non-smooth fold) continued in a second parameter by its defining system,
+    with the codimension-two points met on it: see :func:`contin.curves.curve`."""
+    from . import curves
+    return curves.curve(model, point, param, bounds, direction, options, integration)
 
 
-def _serialised(fn):
-    """Run ``fn`` under the module's lock (see ``_LOCK``)."""
-    import functools
-
-    @functools.wraps(fn)
-    def run(*a, **k):
-        with _LOCK:
-            return fn(*a, **k)
-    return run
-
-
-@_serialised
 def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
                bounds: tuple[float, float] | None = None, direction: int = 0,
                options: ContinuationOptions | None = None,
                integration: IntegrationOptions | None = None) -> Branch:
-    """Continue a located special point (e.g. the non-smooth fold) in a second parameter.
-
-    The defining system is the object's residual plus the monitor that
-    vanishes at ``fold`` (for the non-smooth fold: the cycle's shooting
-    equations plus tangential arrival), continued by the same pseudo-arclength
-    algorithm in ``param`` (primary) and the parameter the fold was located in.
-
-    Parameters
-    ----------
-    fold : SpecialPoint
-        From a one-parameter branch (:func:`locate_fold`, :meth:`Branch.special_points`).
-    param : str
-        The second parameter, traced over ``bounds`` (default: its allowed range).
-    direction : int
-        +1 or -1 traces one way from the fold; 0 (default) both ways, joined
-        into one branch that runs from the low end to the high end.
+    """Continue a located special point (e.g. the non-smooth fold) in a second parameter:
+    :func:`curve` (the name of the first release).
 
     Returns
     -------
@@ -636,63 +612,4 @@ def fold_curve(model: HybridModel, fold: SpecialPoint, param: str,
         Free parameters ``[param, fold parameter]``; ``meta["exists_side"]`` says
         on which side of the curve (in the fold parameter) the object exists.
     """
-    options, integration = _options(options, integration)
-    if not fold.free or not fold.monitor:
-        raise OptionError("fold_curve: the special point is not the zero of a test function "
-                          f"(label {fold.label!r}, kind {fold.kind!r})")
-    second = fold.free[0]
-    _check_param(model, param)
-    if param == second:
-        raise OptionError(f"fold_curve: the fold was located in {param}; choose another parameter")
-    if direction not in (-1, 0, 1):
-        raise OptionError(f"fold_curve: direction must be -1, 0 or +1, got {direction!r}")
-    prob = problem(model, fold.object, integration)
-    names = [mon.name for mon in prob.monitors]
-    if fold.monitor.startswith("watch["):
-        raise OptionError(f"fold_curve: the {fold.label} of {fold.object} is an orbit touching a "
-                          f"surface inside a segment ({fold.monitor}); its curve is continued from "
-                          f"the object that reaches that surface at a segment end (e.g. the cycle "
-                          f"with one more segment), whose tangency is a test function")
-    if fold.monitor not in names:
-        raise OptionError(f"fold_curve: {fold.monitor!r} is not a test function of {fold.object}")
-    values = model.validate(fold.parameters)
-    base = values[param]
-    lo, hi = _interval(model, param, bounds, "fold_curve")
-    try:
-        system, y0 = _start(prob, values, [param, second], options,
-                            pinned=[names.index(fold.monitor)], u0=fold.u, spans={param: hi - lo})
-    except NoSolution as e:
-        raise NoSolution(f"fold_curve: could not refine the {fold.label} at {second}="
-                         f"{fold.value:.10g} ({e})") from None
-    span = (min(lo, base), max(hi, base))
-    limits = [span, model.parameters[second].closed_range()]
-    dirs = [direction] if direction else [-1, 1]
-    parts = []
-    finest = system
-    for d in dirs:
-        if (d < 0 and base <= span[0]) or (d > 0 and base >= span[1]):
-            parts.append(pal.Trace([y0], [0], [], f"{param} starts at its bound"))
-            continue
-        final, tr = _run(system, y0, float(d), limits, options)
-        parts.append(tr)
-        finest = final if _work(final) > _work(finest) else finest
-        if _was_interrupted(tr):
-            break                      # Ctrl-C: keep what was traced, do not start the other way
-    if len(parts) == 1 and len(dirs) == 2:
-        parts.append(pal.Trace([y0], [0], [], "not traced (interrupted)"))
-    tr = _join(*parts) if len(parts) == 2 else parts[0]
-    seed = len(parts[0].Y) - 1 if len(parts) == 2 else 0
-    # keep [lo, hi] only (the trace may have started outside it)
-    k = system.n_u
-    keep = [i for i, y in enumerate(tr.Y) if lo - 1e-12 * max(1, abs(lo)) <= y[k] <= hi + 1e-12 * max(1, abs(hi))]
-    if len(keep) < len(tr.Y):
-        remap = {old: new for new, old in enumerate(keep)}
-        tr = pal.Trace([tr.Y[i] for i in keep], [tr.newton_iterations[i] for i in keep],
-                       [dataclasses.replace(e, index=remap[e.index]) for e in tr.events if e.index in remap],
-                       tr.stop_reason)
-        seed = remap.get(seed, 0)
-    b = _make_branch(finest, tr, seed=seed)
-    b.kind = f"{prob.kind}:{fold.label}-curve"
-    b.meta.update({"curve_of": fold.label, "monitor": fold.monitor, "located_in": second,
-                   "exists_side": fold.side})
-    return b
+    return curve(model, fold, param, bounds, direction, options, integration)
