@@ -738,15 +738,22 @@ def branches_to_csv(branches: list[Branch]) -> str:
     branches = _branch_list(branches, "branches_to_csv")
     header: list[str] = []
     allrows: list[dict[str, str]] = []
+    params: list[str] = []
+    summaries: list[str] = []
     for b in branches:
         h, rows = b.csv_columns()
-        header += [c for c in h if c not in header]
+        # parameters before summaries before the rest, whatever the branches' models (the
+        # reader takes the parameters from the columns before "stable")
+        k = h.index("stable")
+        params += [c for c in h[:k] if not c.startswith("s:") and c not in params]
+        summaries += [c for c in h[:k] if c.startswith("s:") and c not in summaries]
+        header += [c for c in h[k:] if c not in header]
         for r in rows:
             if not r["stop_reason"] and r is rows[0]:
                 r["stop_reason"] = "-"
         allrows += rows
     # identity columns last, whatever the union order, then the row counts
-    header = [c for c in header if c not in META] + META + COUNTS
+    header = params + summaries + [c for c in header if c not in META] + META + COUNTS
     k = 0
     for b in branches:
         if len(b):

@@ -825,15 +825,22 @@ def cmd_fold(args) -> int:
 
 
 def _object_for(model, label: str | None, obj: str | None) -> str | None:
-    """The object searched: ``obj``, or for a label only equilibria have (``hopf``) the
-    model's first fixed-point object (else the engine's default, the first cycle)."""
-    if obj is not None or label not in EQUILIBRIUM_LABELS:
+    """The object searched: ``obj``; else for a label only equilibria have (``hopf``), or a
+    model without cycles, the model's first fixed-point object; else the engine's default
+    (the first cycle)."""
+    from .model import CycleObject, FixedPointObject
+    if obj is not None:
         return obj
-    from .model import FixedPointObject
+    cycles = [n for n, d in model.objects.items() if isinstance(d, CycleObject)]
+    if label not in EQUILIBRIUM_LABELS and cycles:
+        return None
     fixed = [n for n, d in model.objects.items() if isinstance(d, FixedPointObject)]
     if not fixed:
-        raise ParameterError(f"model {model.name} declares no fixed-point object for a {label} "
-                             f"point; pass --object (objects: {', '.join(model.objects)})")
+        if label in EQUILIBRIUM_LABELS:
+            raise ParameterError(f"model {model.name} declares no fixed-point object for a "
+                                 f"{label} point; pass --object (objects: "
+                                 f"{', '.join(model.objects) or 'none'})")
+        return None
     return fixed[0]
 
 
