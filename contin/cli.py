@@ -804,8 +804,9 @@ def cmd_fold(args) -> int:
             d["slip_time"] = kept
         d.update({"period": float(point.period), "object": point.object,
                   "label": point.label, "segment_times": times})
-        d.update({"kind": point.kind, "monitor": point.monitor, "message": point.message,
-                  "data": special.plain(getattr(point, "data", {}))})
+        data = getattr(point, "data", {})
+        if data:                        # classification data (Lyapunov coefficient, multipliers, ...)
+            d["data"] = special.plain(data)
         print(json.dumps(d))
         return EXIT_OK
     others = ", ".join(f"{k}={_fmt(v)}" for k, v in point.parameters.items() if k != args.param)
