@@ -826,9 +826,9 @@ def cmd_fold(args) -> int:
 
 
 def _object_for(model, label: str | None, obj: str | None) -> str | None:
-    """The object searched: ``obj``; else for a label only equilibria have (``hopf``), or a
-    model without cycles, the model's first fixed-point object; else the engine's default
-    (the first cycle)."""
+    """The object searched: ``obj``; else for a label of equilibria (``hopf``), or a model
+    without cycles, the model's first fixed-point object; else the engine's default (the
+    first cycle)."""
     from .model import CycleObject, FixedPointObject
     if obj is not None:
         return obj
@@ -836,13 +836,8 @@ def _object_for(model, label: str | None, obj: str | None) -> str | None:
     if label not in EQUILIBRIUM_LABELS and cycles:
         return None
     fixed = [n for n, d in model.objects.items() if isinstance(d, FixedPointObject)]
-    if not fixed:
-        if label in EQUILIBRIUM_LABELS:
-            raise ParameterError(f"model {model.name} declares no fixed-point object for a "
-                                 f"{label} point; pass --object (objects: "
-                                 f"{', '.join(model.objects) or 'none'})")
-        return None
-    return fixed[0]
+    # without a fixed point: the engine's default (a cycle's zero-amplitude end is a Hopf point)
+    return fixed[0] if fixed else None
 
 
 #: labels of special points of equilibria only (their default object is a fixed point)

@@ -58,13 +58,14 @@ def bautin_cycles() -> HybridModel:
     is double, ``b - 2 s = 0``: ``s = b / 2`` and **mu = -b^2 / 4** (``b > 0``).  The radial
     multiplier is ``exp(2 pi s R'(s) ...)``: 1 exactly there.  As ``b -> 0`` the folding
     cycle shrinks onto the origin: the Bautin point ``mu = b = 0`` (``l1 = 2 b``)."""
-    m = HybridModel("bautin-cycles", ["x", "y"], [Parameter("mu", -0.25, "", -10, 10),
-                                                  Parameter("b", 1.0, "", -10, 10)])
+    m = HybridModel("bautin-cycles", ["x", "y"], [Parameter("mu", -0.2, "", -1, 1),
+                                                  Parameter("b", 1.0, "", -1, 2)])
     x, y = m.x[0], m.x[1]
     mu, b = m.p["mu"], m.p["b"]
     r2 = x ** 2 + y ** 2
     g = b * r2 - r2 ** 2
     m.add_mode("flow", [mu * x - y + g * x, x + mu * y + g * y])
+    m.add_object(FixedPointObject("origin", "flow", lambda v: np.zeros(2)))
     m.add_section("section", y, +1)
 
     def guess(v):

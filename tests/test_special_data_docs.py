@@ -19,19 +19,21 @@ from contin import cli
 PAGE = Path(__file__).resolve().parent.parent / "docs" / "special-points.md"
 
 
+def _on_page(fn):
+    """``fn`` of tests/test_docs_models.py (``blocks``, ``commands``) on this page."""
+    saved, rules.PAGE = rules.PAGE, PAGE
+    try:
+        return fn()
+    finally:
+        rules.PAGE = saved
+
+
 def blocks():
-    return [(m["lang"], m["body"], m["file"]) for m in rules.FENCE.finditer(PAGE.read_text())]
+    return _on_page(rules.blocks)
 
 
 def commands():
-    out = []
-    for lang, body, _ in blocks():
-        lines = body.splitlines() if lang == "console" else []
-        for i, line in enumerate(lines):
-            if line.startswith("$ contin "):
-                shown = lines[i + 1] if i + 1 < len(lines) and not lines[i + 1].startswith("$") else ""
-                out.append((line[2:], shown))
-    return out
+    return _on_page(rules.commands)
 
 
 @pytest.fixture(scope="module")
