@@ -302,9 +302,9 @@ def _relabel(b: Branch, curve_of: str, pinned: str) -> None:
             fx = np.array(ca.Function("fx", [x, prob.model.psym], [ca.jacobian(f(x, prob.model.psym), x)])(
                 sp.u, prob.model.pvec(sp.parameters)), float)
             new = codim2.classify_equilibrium(curve_of, sp.label, fx)
-        elif prob.kind == "cycle" and sp.label in ("cycle-fold", "period-doubling", "torus"):
+        elif prob.kind == "cycle" and sp.monitor in ("cycle-fold", "period-doubling", "torus"):
             mu = b.multipliers[sp.index, 1:]
-            new = codim2.classify_cycle(curve_of, sp.label, mu[np.isfinite(mu)])
+            new = codim2.classify_cycle(curve_of, sp.monitor, mu[np.isfinite(mu)])
         elif sp.label == "hopf" and curve_of == "cycle-fold":
             new = {"label": "bautin",
                    "message": "Bautin point: the fold-of-cycles curve ends where its cycle "

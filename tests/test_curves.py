@@ -95,6 +95,32 @@ def torus_cycle(om: float = 1.3) -> HybridModel:
     return m
 
 
+def fold_flip() -> HybridModel:
+    """The cycles of :func:`bautin_cycles` (radius ``r``, ``s = r^2``) with a transverse pair
+    ``(u, v)`` that turns by a half twist per period: ``(u, v)' = (J/2 + c I + D) (u, v)``,
+    ``J`` the rotation generator, ``D = [[x, y], [y, -x]]``.  Along the cycle, in the frame
+    turning with ``theta / 2``, ``D`` is ``r diag(1, -1)``, so the transverse multipliers are
+    ``-exp(2 pi (c +- r))``: a **period doubling where c = -r**.  With the fold of cycles at
+    ``s = b / 2``, ``mu = -b^2/4``: the fold-flip points are ``c = -sqrt(b / 2)``, e.g.
+    ``b = 1/2, mu = -1/16`` at ``c = -1/2``, and ``mu = -1/4, c = -sqrt(1/2)`` at ``b = 1``."""
+    m = HybridModel("fold-flip", ["x", "y", "u", "v"],
+                    [Parameter("mu", -0.2, "", -1, 1), Parameter("b", 1.0, "", -1, 2),
+                     Parameter("c", -0.5, "", -2, 2)])
+    x, y, u, v = (m.x[i] for i in range(4))
+    mu, b, c = m.p["mu"], m.p["b"], m.p["c"]
+    r2 = x ** 2 + y ** 2
+    g = b * r2 - r2 ** 2
+    m.add_mode("flow", [mu * x - y + g * x, x + mu * y + g * y,
+                        -v / 2 + c * u + (x * u + y * v), u / 2 + c * v + (y * u - x * v)])
+    m.add_section("section", y, +1)
+
+    def guess(p):
+        s = p["b"] / 2 + math.sqrt(max(p["b"] ** 2 / 4 + p["mu"], 0.0))
+        return np.array([math.sqrt(max(s, 1e-12)), 0.0, 0.0, 0.0])
+    m.add_object(CycleObject("cycle", segments=[("flow", "section")], guess=guess))
+    return m
+
+
 # ---------------------------------------------------------------------- equilibria
 def test_hopf_curve_of_the_brusselator_is_b_equals_1_plus_a_squared():
     """Hopf points of the Brusselator: trace ``B - 1 - A^2 = 0``."""
@@ -171,6 +197,25 @@ def test_fold_of_cycles_curve_of_the_bautin_normal_form():
     gh = _one(c, "bautin")
     assert gh.index == 0 and abs(gh.parameters["b"]) < 1e-2 and abs(gh.parameters["mu"]) < 1e-4
     assert c.values("b").max() == pytest.approx(2.0)
+
+
+def test_fold_flip_on_the_fold_of_cycles_and_the_period_doubling_curve():
+    """See :func:`fold_flip`: on the fold-of-cycles curve (c = -1/2) the period-doubling
+    monitor vanishes at b = 1/2, mu = -1/16; on the period-doubling curve (b = 1) the
+    fold-of-cycles monitor at mu = -1/4, c = -sqrt(1/2)."""
+    m = fold_flip()
+    fold = _one(continuation.branch(m, "cycle", "mu", -0.2, -0.3), "cycle-fold")
+    c = continuation.curve(m, fold, "b", bounds=(0.3, 0.8))
+    ff = _one(c, "fold-flip")
+    assert ff.parameters["b"] == pytest.approx(0.5, abs=1e-9)
+    assert ff.parameters["mu"] == pytest.approx(-1 / 16, abs=1e-9)
+    assert np.min(np.abs(ff.data["multipliers"] + 1)) < 1e-8 and np.min(np.abs(ff.data["multipliers"] - 1)) < 1e-8
+    pd = _one(continuation.branch(m, "cycle", "c", -0.5, -1.0), "period-doubling")
+    assert pd.value == pytest.approx(-math.sqrt(0.5 + math.sqrt(0.05)), abs=1e-9)   # -r, s = 1/2 + sqrt(1/20)
+    c = continuation.curve(m, pd, "mu", bounds=(-0.26, -0.2))
+    ff = _one(c, "fold-flip")
+    assert ff.parameters["mu"] == pytest.approx(-0.25, abs=1e-9)
+    assert ff.parameters["c"] == pytest.approx(-math.sqrt(0.5), abs=1e-9)
 
 
 def _rossler_pd(b: float, lo: float, hi: float, start, a: float = 0.2) -> float:

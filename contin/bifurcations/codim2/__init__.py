@@ -22,8 +22,10 @@ cycle-fold         period-doubling          fold-flip                 monitor
 period-doubling    cycle-fold               fold-flip                 monitor
 cycle-fold         torus                    fold-torus                monitor; a complex pair on |mu| = 1
 period-doubling    torus                    flip-torus                monitor; a complex pair on |mu| = 1
-torus              angle = 2 pi / q         resonance-1:q (q = 1..4)  the pair's angle along the curve,
+torus              angle = 2 pi / q         resonance-1:q (q = 3, 4)  the pair's angle along the curve,
                                                                       bracketed and refined on the curve
+cycle-fold /       torus, double +1 / -1    resonance-1:1 / 1:2       monitor (a real pair with product 1)
+period-doubling
 =================  =======================  ========================  =========================
 
 At a Bogdanov-Takens point ``f_x`` has a double zero eigenvalue: ``det f_x`` and the
@@ -55,6 +57,8 @@ CODIM2 = {
 #: every codimension-2 label (a point with one of them has no curve in two parameters)
 LABELS = frozenset(CODIM2.values()) | {"zero-hopf"} | {f"resonance-1:{q}" for q in (1, 2, 3, 4)}
 
+#: a multiplier pair counts as the double +1 / -1 of a strong resonance within this
+RESONANT = 1e-6
 #: an eigenvalue counts as zero below this (relative to the largest eigenvalue, or 1)
 ZERO = 1e-6
 
@@ -114,17 +118,21 @@ def classify_cycle(curve_of: str, label: str, multipliers: np.ndarray) -> dict:
     if label == "torus":
         cplx = mu[np.abs(mu.imag) > 1e-9]
         if len(cplx) == 0:
-            q = "1:1" if curve_of == "cycle-fold" else "1:2"
-            out.update(label=f"resonance-{q}",
-                       message=f"strong resonance {q} (a double multiplier "
-                               f"{'+1' if q == '1:1' else '-1'})")
-            return out
+            # a real pair with product 1: a double +1 or -1 is a strong resonance, a pair
+            # (kappa, 1/kappa) a neutral saddle cycle (no bifurcation)
+            i, j = np.triu_indices(len(mu), 1)
+            if not len(i):
+                return {}
+            k = int(np.argmin(np.abs(mu[i] * mu[j] - 1)))
+            a, b = mu[i[k]].real, mu[j[k]].real
+            for q, one in (("1:1", 1.0), ("1:2", -1.0)):
+                if abs(a - one) <= RESONANT and abs(b - one) <= RESONANT:
+                    out.update(label=f"resonance-{q}",
+                               message=f"strong resonance {q} (a double multiplier {one:+g})")
+                    return out
+            return {}
         z = cplx[np.argmin(np.abs(np.abs(cplx) - 1))]
         out["angle"] = abs(math.atan2(z.imag, z.real))
     out["message"] = f"{name} point on the {curve_of} curve"
     return out
 
-
-def resonance_orders() -> tuple[int, ...]:
-    """The strong resonances watched along a torus curve: ``theta = 2 pi / q``."""
-    return (1, 2, 3, 4)
