@@ -27,7 +27,8 @@ a monitor and are found along the computed curve: the **Bautin** point of a Hopf
 method on the curve, each trial point solved on the curve's defining system) and the
 **strong resonances** 1:3 and 1:4 of a torus curve (the multipliers' angle passes
 ``2 pi / q``, located the same way).  A fold-of-cycles curve that ends where its cycle
-shrinks onto a Hopf point (zero amplitude) ends at a Bautin point.
+shrinks onto a Hopf point (zero amplitude) ends at a Bautin point, refined on the
+equilibrium's Hopf curve (:func:`contin.special.refine_bautin`).
 """
 from __future__ import annotations
 
@@ -306,9 +307,10 @@ def _relabel(b: Branch, curve_of: str, pinned: str) -> None:
             mu = b.multipliers[sp.index, 1:]
             new = codim2.classify_cycle(curve_of, sp.monitor, mu[np.isfinite(mu)])
         elif sp.label == "hopf" and curve_of == "cycle-fold":
-            new = {"label": "bautin",
-                   "message": "Bautin point: the fold-of-cycles curve ends where its cycle "
-                              "shrinks onto a Hopf point (zero amplitude)"}
+            new = _bautin_end(b, sp)
+            sp = b.special[j] = dataclasses.replace(
+                sp, parameters=b.parameters_at(sp.index), u=b.U[sp.index].copy(),
+                summary=b.point_summary(sp.index))
         elif sp.monitor == "l1":
             new = {"lyapunov": float(_l1(prob, sp))}
         if not new:
@@ -318,6 +320,39 @@ def _relabel(b: Branch, curve_of: str, pinned: str) -> None:
         data = {**sp.data, **new}
         b.special[j] = dataclasses.replace(sp, label=label, message=message, data=data)
         b.labels[sp.index] = label
+
+
+def _bautin_end(b: Branch, sp: SpecialPoint) -> dict:
+    """The end of a fold-of-cycles curve where its cycle has shrunk onto a Hopf point: the
+    Bautin point, refined on the equilibrium's Hopf curve (the zero of ``l1``, see
+    :func:`contin.special.refine_bautin`); the end row becomes the zero-amplitude cycle
+    there."""
+    from . import special
+    prob = b._problem
+    model = prob.model
+    i = sp.index
+    first, second = model.index(b.free[0]), model.index(b.free[1])
+    n = len(model.state_names)
+    x, p = b.U[i, :n], model.pvec(b.parameters_at(i))
+    near = i + 1 if i + 1 < len(b) else i - 1
+    other = b.parameters_at(near)[b.free[0]] if near >= 0 else p[first] * 1.01 + 1e-3
+    out = {"label": "bautin", "message": "Bautin point: the fold-of-cycles curve ends where its "
+                                         "cycle shrinks onto a Hopf point with l1 = 0"}
+    f = model.vector_field(prob.segment_modes[0])
+    try:
+        xs, ps, l1 = special.refine_bautin(f, x, p, second, first, other)
+    except ConvergenceError as e:
+        out["message"] += f" (located only as the curve's end: {e})"
+        return out
+    ev = np.linalg.eigvals(special._jacobian(prob, xs, ps))
+    lam = ev[np.argmax(ev.imag)]
+    if not lam.imag > 0:
+        out["message"] += " (located only as the curve's end: no pair +-i omega there)"
+        return out
+    T = 2 * math.pi / float(lam.imag)
+    b._hopf_row(i, np.concatenate([xs, [T]]), ps)
+    out.update(lyapunov=float(l1), frequency=float(lam.imag), period=T)
+    return out
 
 
 def _l1(prob, sp: SpecialPoint) -> float:

@@ -247,3 +247,32 @@ def hopf_end(prob, u: np.ndarray, p: np.ndarray, free: list[str]) -> dict | None
             row = np.concatenate([xs, [T]])
             out.update(frequency=om, period=T, eigenvalues=ev, _row=(row, ps))
     return out
+
+
+def refine_bautin(f, x: np.ndarray, p: np.ndarray, k: int, j: int, other: float,
+                  tol: float = 1e-12, max_iter: int = 40) -> tuple[np.ndarray, np.ndarray, float]:
+    """The Bautin point of ``x' = f(x, p)`` near ``(x, p)``: on the Hopf curve (each point
+    the Hopf point with parameter ``k`` free, :func:`refine_hopf`) as a function of
+    parameter ``j``, the zero of the first Lyapunov coefficient, by the secant method in
+    ``p[j]`` from ``p[j]`` and ``other``.  Returns ``(x, p, l1)``; raises ConvergenceError."""
+    from .bifurcations import hopf
+    from .errors import ConvergenceError
+
+    def at(v):
+        q = np.array(p, float)
+        q[j] = v
+        xs, ps = refine_hopf(f, x, q, k)
+        return hopf.normal_form(f, xs, ps).l1, xs, ps
+
+    v0, v1 = float(p[j]), float(other)
+    g0, _, _ = at(v0)
+    for _ in range(max_iter):
+        g1, xs, ps = at(v1)
+        if g1 == 0 or abs(v1 - v0) <= tol * (1 + abs(v1)):
+            return xs, ps, g1
+        if g1 == g0:
+            break
+        v0, v1, g0 = v1, v1 - g1 * (v1 - v0) / (g1 - g0), g1
+        if not math.isfinite(v1):
+            break
+    raise ConvergenceError("the secant method on the first Lyapunov coefficient did not converge")

@@ -183,8 +183,8 @@ def test_bautin_point_located_on_the_hopf_curve():
 # ---------------------------------------------------------------------- cycles
 def test_fold_of_cycles_curve_of_the_bautin_normal_form():
     """``mu = -b^2 / 4`` along the curve; it ends where the cycle shrinks onto the origin,
-    at the Bautin point (located only as well as the vanishing amplitude allows: the
-    cycle problem degenerates there)."""
+    at the Bautin point ``mu = b = 0`` (refined on the origin's Hopf curve, where
+    ``l1 = 2 b``: the traced end itself is only as good as the vanishing amplitude allows)."""
     m = bautin_cycles()
     sp = _one(continuation.branch(m, "cycle", "mu", -0.2, -0.3), "cycle-fold")
     assert sp.value == pytest.approx(-0.25, abs=TOL) and sp.data["multiplier"].real == pytest.approx(1, abs=1e-8)
@@ -195,7 +195,10 @@ def test_fold_of_cycles_curve_of_the_bautin_normal_form():
     s = c.U[inner, 0] ** 2                      # the start on y = 0: s = x0^2 = b / 2
     assert np.max(np.abs(s - b[inner] / 2)) < 1e-9
     gh = _one(c, "bautin")
-    assert gh.index == 0 and abs(gh.parameters["b"]) < 1e-2 and abs(gh.parameters["mu"]) < 1e-4
+    assert gh.index == 0 and abs(gh.parameters["b"]) < TOL and abs(gh.parameters["mu"]) < TOL
+    assert abs(gh.data["lyapunov"]) < TOL and gh.data["frequency"] == pytest.approx(1.0, rel=1e-12)
+    assert np.array_equal(c.U[0], gh.u) and np.max(np.abs(gh.u[:2])) < TOL       # the origin,
+    assert gh.u[2] == pytest.approx(2 * math.pi, rel=1e-12)                     # T = 2 pi
     assert c.values("b").max() == pytest.approx(2.0)
 
 

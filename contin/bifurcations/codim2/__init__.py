@@ -17,7 +17,8 @@ fold               hopf                     zero-hopf                 monitor; 0
 hopf               l1                       bautin                    l1 along the curve, bracketed and
                                                                       refined on the curve (bautin.py)
 cycle-fold         amplitude -> 0 (hopf)    bautin                    the curve's end where the cycle
-                                                                      shrinks onto a Hopf point
+                                                                      shrinks onto a Hopf point, refined
+                                                                      on the Hopf curve (secant on l1)
 cycle-fold         period-doubling          fold-flip                 monitor
 period-doubling    cycle-fold               fold-flip                 monitor
 cycle-fold         torus                    fold-torus                monitor; a complex pair on |mu| = 1
