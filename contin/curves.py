@@ -101,7 +101,10 @@ def _pinned_monitor(point: SpecialPoint, prob) -> str:
     if point.label in codim2.LABELS:
         raise OptionError(f"curve: the {point.label} point is of codimension two: it has no "
                           f"curve in two parameters (continue one of the curves through it)")
-    if not point.free or not point.monitor or point.kind == "bound":
+    if point.kind == "bound" and point.monitor:
+        raise OptionError(f"curve: {point.monitor!r} is not a test function of {point.object} "
+                          f"(the {point.label!r} point is where the branch reached a bound)")
+    if not point.free or not point.monitor:
         raise OptionError("curve: the special point is not the zero of a test function "
                           f"(label {point.label!r}, kind {point.kind!r})")
     if point.monitor.startswith("watch["):

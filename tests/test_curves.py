@@ -299,7 +299,7 @@ def test_curve_refuses_points_without_a_curve():
     c = continuation.curve(m, sp, "beta", bounds=(-1.0, 1.0))
     with pytest.raises(OptionError, match="codimension two"):
         continuation.curve(m, _one(c, "bautin"), "mu")
-    with pytest.raises(OptionError, match="not the zero of a test function"):
+    with pytest.raises(OptionError, match="'bound.beta.' is not a test function"):
         continuation.curve(m, c.special_points("end")[0], "mu")
     with pytest.raises(OptionError, match="SpecialPoint"):
         continuation.curve(m, {"label": "hopf"}, "beta")
