@@ -772,9 +772,10 @@ def _locate(model, param: str, label: str | None, obj: str | None, bounds):
     return continuation.locate_fold(model, param, bounds=bounds, obj=obj, **kw)
 
 
-def _curve(model, point, param: str, bounds, options):
+def _curve(model, point, param: str, bounds, options, command: str = "curve"):
+    """``continuation.curve`` (``fold_curve`` for the ``fold-curve`` command: the same)."""
     from . import continuation
-    fn = getattr(continuation, "curve", None) or continuation.fold_curve
+    fn = continuation.fold_curve if command == "fold-curve" else continuation.curve
     return fn(model, point, param, bounds=bounds, options=options)
 
 
@@ -882,7 +883,7 @@ def cmd_fold_curve(args) -> int:
             raise KeyboardInterrupt
         progress.set(f"contin: tracing the {point.label} in ({p1}, {p2})")
         try:
-            curve = _curve(model, point, p1, bounds, opts)
+            curve = _curve(model, point, p1, bounds, opts, args.command)
         except NoSolution:
             if _SIGNAL.seen:
                 raise KeyboardInterrupt from None
