@@ -18,7 +18,12 @@ MODELS = "\n".join([
     "import math", "import numpy as np",
     "from contin import CycleObject, FixedPointObject, HybridModel, Parameter", "", "",
     inspect.getsource(test_curves.bautin_cycles), "",
-    inspect.getsource(bm.bogdanov_takens)])
+    inspect.getsource(bm.bogdanov_takens), "",
+    inspect.getsource(test_curves.torus_cycle), "",
+    "def _cycle(m, guard, direction, guess):",
+    "    m.add_section('section', guard, direction)",
+    "    m.add_object(CycleObject('cycle', segments=[('flow', 'section')], guess=guess))", "",
+    inspect.getsource(bm.rossler)])
 
 
 def run(capsys, *argv):
@@ -58,6 +63,20 @@ def test_locate_hopf_cycle_fold_and_fold_with_their_data(capsys, models):
     assert code == 0, err
     assert "fold of equilibrium in beta1" in out and "data: " in out
     assert "beta1 = 0.25" in out or "beta1 = 0.2499999" in out
+
+
+@pytest.mark.parametrize("func, param, lo, hi, label, value", [
+    ("rossler", "c", 2.7, 3.0, "period-doubling", 2.8324450278621),   # Poincare-map bisection
+    ("torus_cycle", "nu", -0.1, 0.1, "torus", 0.0),                   # nu = eta^2, eta = 0
+])
+def test_locate_period_doubling_and_torus(capsys, models, func, param, lo, hi, label, value):
+    code, out, err = run(capsys, "locate", f"{models}:{func}", "--param", param, "--label", label,
+                         "--from", lo, "--to", hi, "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["label"] == label and abs(d["value"] - value) < 1e-9
+    mu = d["data"]["multiplier"]
+    assert abs(complex(mu["re"], mu["im"])) == pytest.approx(1.0, abs=1e-7)
 
 
 def test_curve_of_a_fold_of_cycles_and_of_a_fold_of_equilibria(capsys, models, tmp_path):
