@@ -190,15 +190,21 @@ class System:
         y_pred = y + ds * t * s
         newton = self._iteration_function()
         v = newton(y_pred, y_pred, t, s, p)
+        # the next iteration, or the last one's result unchanged: a switch between two
+        # functions of the last result (so that neither branch repeats the earlier ones)
+        vs = [ca.MX.sym(name, v.shape[0]) if name == "v" else ca.MX.sym(name, a.shape[0])
+              for name, a in (("v", v), ("y_pred", y), ("t", t), ("s", s), ("p", p))]
+        keep = ca.Function("keep", vs, [vs[0]])
+        again = ca.Function("again", vs, [newton(vs[0][:d], *vs[1:])])
+        choose = ca.Function.if_else("next_iteration", keep, again)    # (cond, if true, if false)
         bound = lambda z: tol * (1 + ca.mmax(ca.fabs(z / s)))
         conv = v[d] <= bound(v[:d])
         count = ca.MX(1)
         for _ in range(iterations - 1):
             prev = v[d]
             # the next iteration only where the last did not converge and more are allowed
-            # (short-circuited)
             stop = ca.logic_or(conv, count >= kmax)
-            v = ca.if_else(stop, v, newton(v[:d], y_pred, t, s, p), True)
+            v = choose(stop, v, y_pred, t, s, p)
             st = v[d]
             theta = st / prev
             done = ca.logic_or(st <= bound(v[:d]), ca.logic_and(
