@@ -39,14 +39,19 @@ continuation.fold_curve(m, f, "k2", bounds={CURVE_BOUNDS!r}, options=Continuatio
 
 #: what would close a missed target (the closing note adds the measured profile)
 CLOSE = {
-    "branch": "each Newton iteration is a Python round trip (kernel call, numpy solve, convergence test, "
-              "monitors): compile the predictor-corrector step into one CasADi function per free-parameter "
-              "set (issue 11, first item), so that an accepted point costs one or two kernel calls",
-    "fold": "the same compiled step; and the start of the search (guess by scipy simulation, first Newton) "
-            "is a visible share of one fold",
-    "fold_curve": "the same compiled corrector for the two-parameter defining system",
-    "cold_start": "lazy imports (scipy, matplotlib), initial guesses from contin's own flow maps instead of "
-                  "scipy.integrate, the CLI's kernels compiled together: bench/README.md lists the edits",
+    "branch": "the step is one CasADi call already (System.step); what is left per point is the two "
+              "kernel evaluations, ~10 us of MX overhead (the VM around the compiled kernel: compile "
+              "the step function itself), ~20 us of Python per step, the start (guess simulation, "
+              "Newton) and the point data of every point (dense orbit and monodromy, ~20 us a point)",
+    "fold": "a short branch up to the fold plus the look downwards as far (nearest-point semantics), "
+            "the guess simulation (~1 ms: one Python step loop of the explicit extrapolation), and "
+            "point data of every traced point: a lighter locate would compute point data only at "
+            "the located point",
+    "fold_curve": "the same per-step costs as the branch (three Newton iterations a point on the "
+                  "first part of the curve)",
+    "cold_start": "the floor (Python, numpy, casadi, contin's imports) is most of it; the rest is "
+                  "building the problem's expressions (~60-80 ms: the point-data part could be built "
+                  "lazily, or the problem's metadata cached beside its libraries)",
     "startup": "see bench/README.md (lean start): what `import contin` pulls in and which imports to defer",
     "scaling": "see the per-N profile split above (kernel evaluations vs Python vs linear algebra)",
 }
