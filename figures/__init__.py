@@ -1,5 +1,5 @@
 """The figure pipeline of contin: the paper's Figs. 2-11, the basins of attraction,
-and the reproduction report.
+the smooth-friction model's approach to the Coulomb fold (``smooth``), and the reproduction report.
 
 Run from the repository root::
 
@@ -12,6 +12,6 @@ See ``python -m figures --help``.
 """
 from __future__ import annotations
 
-NAMES = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11", "basins")
+NAMES = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10", "fig11", "basins", "smooth")
 
 __all__ = ["NAMES"]

@@ -14,7 +14,7 @@ from .cache import ROOT, default_dir
 from .runner import DEFAULT_OUT, run_target as _run
 
 #: longest first, so that two workers finish together
-ORDER = ("fig8", "fig11", "fig6", "basins", "fig10", "fig9", "fig7", "fig4", "fig5", "fig3", "fig2")
+ORDER = ("fig8", "smooth", "fig11", "fig6", "basins", "fig10", "fig9", "fig7", "fig4", "fig5", "fig3", "fig2")
 
 
 def _show(f: str) -> str:
@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m figures",
                                  description="Draw the paper's figures with contin and write the reproduction report.")
     ap.add_argument("targets", nargs="+", metavar="TARGET",
-                    help="all, report, basins or fig2 ... fig11 ('all' = every figure and the report)")
+                    help="all, report, basins, smooth or fig2 ... fig11 ('all' = every figure and the report)")
     ap.add_argument("--out", default=str(DEFAULT_OUT), help=f"output folder (default {DEFAULT_OUT.relative_to(ROOT)})")
     ap.add_argument("--quick", action="store_true", help="reduced resolution and ranges (tests)")
     ap.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),

@@ -18,6 +18,7 @@ from contin import Branch, regions
 from contin.models import drillstring
 
 from . import data
+from .smooth import smooth_figure
 from .style import (FOLD, LS, PARAM_LABEL, SPEED_LABEL, STABLE, SURFACE, SYMBOL, TRAJ,
                     UNSTABLE, WIDTH, legend_handles, mark_folds, plot_branch, save, twist_label)
 
@@ -557,4 +558,5 @@ def basins_figure(ctx: Context) -> list[str]:
 FIGURES = {
     "fig2": fig2, "fig3": fig3, "fig4": fig4, "fig5": fig5, "fig6": fig6, "fig7": fig7,
     "fig8": fig8, "fig9": fig9, "fig10": fig10, "fig11": fig11, "basins": basins_figure,
+    "smooth": smooth_figure,
 }
