@@ -542,6 +542,8 @@ def write_report(ctx: Context, path: Path) -> str:
       "grow long towards small J1, stay resolved further along the curve.")
     w("- Phase portraits do not ask for cycles beyond the fold located in the same parameter (a failed search "
       "costs seconds of simulation).\n")
+    from .smooth import report_lines          # section 8: the smooth-friction model (figures/smooth.py)
+    r.extend(report_lines(ctx, img("smooth")))
     # no dates or timings: the committed report is exactly what `make figures` writes at HEAD
     text = "\n".join(r) + "\n"
     path.parent.mkdir(parents=True, exist_ok=True)

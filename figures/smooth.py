@@ -24,8 +24,8 @@ report (``member_check``).
 from __future__ import annotations
 
 import hashlib
+import inspect
 import math
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -44,8 +44,6 @@ START = 4.2
 #: first guesses (Omega2, psi on the section) of each path's first scipy member
 GUESS = {"A": (5.03, 9.55), "B": (7.72, 12.85)}
 BASE = {"J1": 374.0, "c1": 42.0, "k1": 473.0, "Tbs": 4000.0, "Tbd": 2000.0}
-#: this file's source: part of every cache key (figures.cache hashes only data.py)
-SOURCE = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
 
 
 # ------------------------------------------------------------------ contin
@@ -153,6 +151,23 @@ def scipy_path(q: float, vss: tuple, guess: tuple, source: str) -> list[dict]:
     return out
 
 
+#: the computations' source: part of every cache key (figures.cache hashes contin/, models/
+#: and data.py, not this file); the drawing and the report text may change without it
+SOURCE = hashlib.sha256("".join(
+    [inspect.getsource(f) for f in (contin_member, coulomb, hopf_member, _first_return, _scipy_fold,
+                                    scipy_path)] + [repr(BASE)]).encode()).hexdigest()[:16]
+
+
+def hopf_root(vs: float, q: float) -> float:
+    """The root of c1 + Tb'(Omega2) = 0 above the weakening's steepest part (Tb' by a
+    complex step of the model's friction law)."""
+    from scipy.optimize import brentq
+    from contin.models import drillstring_smooth
+    v = {**BASE, "eps": q * vs * vs, "vs": vs}
+    slope = lambda w: drillstring_smooth.friction(complex(w, 1e-30), v).imag / 1e-30
+    return brentq(lambda w: BASE["c1"] + slope(w), 2 * vs, 10 * vs + 3, xtol=1e-14)
+
+
 # ------------------------------------------------------------------ numbers
 def aitken(x: list[float]) -> float:
     """Limit of the last three terms of a sequence taken at geometric vs (F0 + a vs^p)."""
@@ -171,7 +186,7 @@ def numbers(quick: bool = False) -> dict:
         start = N["contin_A"][-1]["Omega2"] - 0.1
     pr = contin_member(vss[0], PATHS["A"], "printed", START, SOURCE)
     N["printed_check"] = {"vs": vss[0], "physical": N["contin_A"][0]["Omega2"], "printed": pr["Omega2"]}
-    N["hopf_A"] = [(vs, hopf_member(vs, PATHS["A"], SOURCE)) for vs in vss]
+    N["hopf_A"] = [(vs, hopf_member(vs, PATHS["A"], SOURCE), hopf_root(vs, PATHS["A"])) for vs in vss]
     if not quick:
         for name, q in PATHS.items():
             N[f"scipy_{name}"] = scipy_path(q, SCIPY_VS, GUESS[name], SOURCE)
@@ -236,6 +251,7 @@ def smooth_figure(ctx) -> list[str]:
                       Line2D([], [], color="k", ls="-", lw=0.9, label="|period - 5.7258 s|"),
                       Line2D([], [], color="k", ls="--", lw=0.9, label="|max bit speed - 11.341|")],
              loc="lower right", fontsize=8)
+    b.set_ylim(0.004, 10.0)
     b.set_xlabel(r"velocity scale $v_s$ (rad/s)")
     b.set_ylabel("distance to the Coulomb fold cycle")
     b.set_title("(b) distances (blue: path A, red: path B)", loc="left")
@@ -245,19 +261,23 @@ def smooth_figure(ctx) -> list[str]:
     return save(fig, ctx.out, "smooth", ctx.formats)
 
 
-def report_lines(ctx) -> list[str]:
-    """The report's section on the smooth model (for figures.report)."""
+def report_lines(ctx, image: str | None = None) -> list[str]:
+    """The report's section on the smooth model (for ``figures.report.write_report``:
+    ``r.extend(report_lines(ctx, img("smooth")))``); ``image``: the figure's Markdown."""
     N = numbers(ctx.quick)
     ref = N["coulomb"]
     f = lambda x, d=10: f"{x:.{d}g}"
-    r = ["## The smooth-friction model towards Coulomb (issue 10; `smooth.png`)\n",
-         f"Coulomb fold (contin, `locate_fold`): Omega2* = {f(ref['Omega2'])}, period "
-         f"{f(ref['period'])} s, largest bit speed {f(ref['bit_speed_max'])} rad/s. Fold of cycles of "
-         "`drillstring-smooth` (physical; printed gives the same for k2 = 0: at vs = "
-         f"{N['printed_check']['vs']:g} {f(N['printed_check']['printed'])} against "
-         f"{f(N['printed_check']['physical'])}):\n",
-         "| path | vs | eps | source | Omega2 (fold of cycles) | - Omega2* | period - Coulomb | max speed - Coulomb |",
-         "|---|---|---|---|---|---|---|---|"]
+    r = ["## 8. The smooth-friction drill-string towards the Coulomb fold (issue 10; docs/smooth-friction.md)\n"]
+    if image:
+        r += [image + "\n", "*The fold of cycles of `drillstring-smooth` along eps = vs² (A) and eps = vs²/25 (B), "
+              "and its distances to the Coulomb fold cycle.*\n"]
+    r += [f"Coulomb fold (contin, `locate_fold`): Omega2* = {f(ref['Omega2'])}, period "
+          f"{f(ref['period'])} s, largest bit speed {f(ref['bit_speed_max'])} rad/s. Fold of cycles of "
+          "`drillstring-smooth` (physical; printed gives the same for k2 = 0: at vs = "
+          f"{N['printed_check']['vs']:g} {f(N['printed_check']['printed'])} against "
+          f"{f(N['printed_check']['physical'])}):\n",
+          "| path | vs | eps | source | Omega2 (fold of cycles) | - Omega2* | period - Coulomb | max speed - Coulomb |",
+          "|---|---|---|---|---|---|---|---|"]
     rows = [("A", "contin", m) for m in N["contin_A"]]
     for name in PATHS:
         rows += [(name, "scipy", m) for m in N.get(f"scipy_{name}", [])]
@@ -266,13 +286,20 @@ def report_lines(ctx) -> list[str]:
                  f"{m['Omega2'] - ref['Omega2']:+.4f} | {m['period'] - ref['period']:+.4f} | "
                  f"{m['bit_speed_max'] - ref['bit_speed_max']:+.4f} |")
     r.append("")
-    r.append("Hopf points on path A (contin; the root of c1 + Tb'(Omega2) = 0): " +
-             ", ".join(f"vs = {vs:g}: {f(h, 8)}" for vs, h in N["hopf_A"]) + ".")
+    r.append("Hopf points on path A, contin / root of c1 + Tb'(Omega2) = 0: " +
+             ", ".join(f"vs = {vs:g}: {f(h, 12)} / {f(z, 12)}" for vs, h, z in N["hopf_A"]) + ".")
     if "member_check" in N:
         c = N["member_check"]
+        A, B = ([m["Omega2"] for m in N[f"scipy_{k}"]] for k in ("A", "B"))
         r.append(f"contin against scipy at vs = {c['vs']:g} (path A): {f(c['contin'], 12)} / "
-                 f"{f(c['scipy'], 12)}. Three-term extrapolation (Aitken, geometric vs) of the "
-                 f"last scipy members: path A {f(N['aitken_A'], 6)}, path B {f(N['aitken_B'], 6)} "
-                 f"(Omega2* = {f(ref['Omega2'], 6)}).")
+                 f"{f(c['scipy'], 12)}.")
+        r.append("")
+        r.append(f"**Limit.** The two paths bracket Omega2* = {f(ref['Omega2'], 6)} from both sides, and both "
+                 f"distances shrink as vs falls: {f(A[-1], 6)} (A) < Omega2* < {f(B[-1], 6)} (B) at vs = "
+                 f"{SCIPY_VS[-1]:.4g}. Neither sequence is in a regime where an extrapolation can be trusted: "
+                 f"a three-term (Aitken) extrapolation of path B gives {f(aitken(B[:3]), 4)} from its first three "
+                 f"members and {f(N['aitken_B'], 4)} from its last three (drifting towards Omega2*), path A's distance "
+                 "stalls near 0.148 for 0.13 <= vs <= 0.2 before it shrinks again (its extrapolation, "
+                 f"{f(N['aitken_A'], 4)}, means nothing). No limit within a tolerance is claimed beyond the bracket.")
     r.append("")
     return r

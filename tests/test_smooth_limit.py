@@ -127,21 +127,30 @@ def brute_force_fold(eps, vs, om_lo, om_hi, psi_lo, psi_hi) -> dict:
 # ------------------------------------------------------------------ contin
 def contin_fold(conv: str, vs: float):
     """contin's fold of cycles of the oscillation on the path eps = vs^2, sought upwards
-    from a little below it (5 - 2.1 eps: where the large oscillation exists for these
+    from a little below it (5.13 - 2.1 eps: where the large oscillation exists for these
     members; a start above the fold would end in an error, not in a wrong value)."""
-    start = 5.0 - 2.1 * vs * vs
+    start = 5.13 - 2.1 * vs * vs
     m = drillstring_smooth.pendulum(conv, eps=vs * vs, vs=vs, Omega2=start)
     return continuation.locate(m, "Omega2", label="cycle-fold", obj="oscillation",
                                bounds=(start, 7.0))
 
 
-def test_cycle_fold_against_brute_force_and_conventions():
-    """vs = 0.5, eps = 0.25: contin's fold of cycles (value, twist on the section, period)
-    against the scipy bisection on the existence of the two cycles; the printed
-    convention (the mirror image for k2 = 0) gives the same fold and cycle."""
-    vs = 0.5
-    sp = contin_fold("physical", vs)
-    assert sp.label == "cycle-fold"
+def test_fold_of_cycles_towards_coulomb_against_brute_force():
+    """On the coarse members vs = 0.7, 0.6, 0.5 (eps = vs^2):
+
+    * contin's fold of cycles at vs = 0.6 (value, twist on the section, period, largest bit
+      speed) against the scipy bisection on the existence of the two cycles;
+    * the printed convention (the mirror image for k2 = 0) at vs = 0.7: the same fold and
+      cycle, the twist on the section mirrored;
+    * the fold, the fold cycle's period and its largest bit speed lie below the Coulomb fold
+      cycle's, and their distances shrink monotonically.  No extrapolation is asserted: below
+      eps = 0.0625 the fold's distance stalls near 0.148 before it shrinks again
+      (docs/smooth-friction.md).
+
+    One test, so that each member is computed once (nothing is kept across tests)."""
+    sps = [contin_fold("physical", vs) for vs in MEMBERS]
+    assert all(sp.label == "cycle-fold" for sp in sps)
+    vs, sp = MEMBERS[1], sps[1]
     psi = sp.u[0]
     ref = brute_force_fold(vs * vs, vs, sp.value - 0.02, sp.value + 0.02, psi - 0.1, psi + 0.1)
     assert abs(sp.value - ref["Omega2"]) < 1e-8
@@ -149,42 +158,31 @@ def test_cycle_fold_against_brute_force_and_conventions():
     assert sp.summary["period"] == pytest.approx(ref["period"], abs=1e-6)
     # the engine's maximum is taken over its dense samples: a few 1e-7 low
     assert sp.summary["bit_speed_max"] == pytest.approx(ref["bit_speed_max"], abs=1e-5)
-    pr = contin_fold("printed", vs)
-    assert abs(pr.value - sp.value) < 1e-9
-    assert pr.summary["period"] == pytest.approx(sp.summary["period"], abs=1e-8)
-    assert pr.summary["bit_speed_max"] == pytest.approx(sp.summary["bit_speed_max"], abs=1e-6)
-    # mirror image phi = (Tbs + Tbd)/k1 - psi on the section
-    assert pr.u[0] == pytest.approx((TBS + TBD) / K1 - psi, abs=1e-8)
 
+    pr, ph = contin_fold("printed", MEMBERS[0]), sps[0]
+    assert abs(pr.value - ph.value) < 1e-9
+    assert pr.summary["period"] == pytest.approx(ph.summary["period"], abs=1e-8)
+    assert pr.summary["bit_speed_max"] == pytest.approx(ph.summary["bit_speed_max"], abs=1e-6)
+    assert pr.u[0] == pytest.approx((TBS + TBD) / K1 - ph.u[0], abs=1e-8)   # phi = psi mirrored
 
-def test_fold_of_cycles_moves_towards_the_coulomb_fold():
-    """On the coarse members vs = 0.7, 0.6, 0.5 (eps = vs^2) the fold of cycles, the fold
-    cycle's period and its largest bit speed all lie below the Coulomb fold cycle's and
-    their distances shrink monotonically.  (No extrapolation is asserted: below
-    eps = 0.0625 the fold's distance stalls near 0.148 before it shrinks again;
-    docs/smooth-friction.md.)"""
     c = coulomb_fold()
-    diffs = []
-    for vs in MEMBERS:
-        sp = contin_fold("physical", vs)
-        diffs.append([sp.value - c["Omega2"], sp.summary["period"] - c["period"],
-                      sp.summary["bit_speed_max"] - c["bit_speed_max"]])
-    d = np.array(diffs)
+    d = np.array([[sp.value - c["Omega2"], sp.summary["period"] - c["period"],
+                   sp.summary["bit_speed_max"] - c["bit_speed_max"]] for sp in sps])
     assert np.all(d < 0)
     assert np.all(np.diff(np.abs(d), axis=0) < 0)
 
 
 @pytest.mark.parametrize("conv", drillstring_smooth.CONVENTIONS)
-def test_hopf_point_on_the_path(conv):
-    """Where the unstable cycle is born: c1 + Tb'(Omega2) = 0 on the path's members
+@pytest.mark.parametrize("vs", [0.7, 0.3])
+def test_hopf_point_on_the_path(conv, vs):
+    """Where the unstable cycle is born: c1 + Tb'(Omega2) = 0 on the path eps = vs^2
     (Tb' by complex step of the law written out above; the printed law has the same
     slope for k2 = 0 with Tbs, Tbd exchanged: its torque is Tbs + Tbd - Tb)."""
-    for vs in (0.7, 0.3):
-        eps = vs * vs
-        h = 1e-30
-        slope = lambda om: _friction(complex(om, h), eps, vs).imag / h
-        om_h = brentq(lambda om: C1 + slope(om), 2 * vs, 10 * vs + 3, xtol=1e-14)
-        m = drillstring_smooth.pendulum(conv, eps=eps, vs=vs, Omega2=om_h + 0.5)
-        sp = continuation.locate(m, "Omega2", label="hopf", obj="fixed-point")
-        assert abs(sp.value - om_h) < 1e-10
-        assert sp.data["criticality"] == "subcritical"
+    eps, h = vs * vs, 1e-30
+    slope = lambda om: _friction(complex(om, h), eps, vs).imag / h
+    # the root above the weakening's steepest part (below 2 vs the tanh step's slope wins)
+    om_h = brentq(lambda om: C1 + slope(om), 2 * vs, 10 * vs + 3, xtol=1e-14)
+    m = drillstring_smooth.pendulum(conv, eps=eps, vs=vs, Omega2=om_h + 0.5)
+    sp = continuation.locate(m, "Omega2", label="hopf", obj="fixed-point")
+    assert abs(sp.value - om_h) < 1e-10
+    assert sp.data["criticality"] == "subcritical"
