@@ -12,7 +12,7 @@ stick-slip cycle meets the grazing orbit (Omega2* = 5.2262888049).  Two paths
   below eps = 0.1, where the default 1e-11 needs more macro steps than the kernel can be
   built with), scipy below;
 * **B**, ``eps = vs^2/25``: the regularisation much narrower than the weakening part, only
-  by scipy (eps from 0.0041 down to 2.8e-4: out of contin's reach today).
+  by scipy (eps from 0.0041 down to 1.2e-4: out of contin's reach today).
 
 The scipy reference (not contin): DOP853/LSODA on the smooth ODE, its own Poincare section
 ``w = Omega2`` upwards, the fold as the root in Omega2 of ``max_psi (P(psi) - psi)`` (two
@@ -36,7 +36,7 @@ from .style import save
 #: vs of the members (geometric, ratio 1.25 for contin's, 1.5625 for scipy's)
 CONTIN_VS = (0.625, 0.5, 0.4, 0.32, 0.256)
 QUICK_VS = (0.625, 0.5)
-SCIPY_VS = (0.32, 0.2048, 0.131072, 0.08388608)
+SCIPY_VS = (0.32, 0.2048, 0.131072, 0.08388608, 0.0536870912)
 #: eps / vs^2 on the two paths
 PATHS = {"A": 1.0, "B": 0.04}
 #: where contin's search for the first member's fold starts (below it)
@@ -176,6 +176,21 @@ def aitken(x: list[float]) -> float:
     return f3 - d2 * d2 / (d2 - d1) if d2 != d1 else math.nan
 
 
+def log_fit(members: list[dict]) -> float:
+    """The limit F0 of F = F0 + vs (a + b ln(1/vs)) through three members (the form path B's
+    distances follow: d/vs grows linearly in ln(1/vs))."""
+    v = np.array([m["vs"] for m in members])
+    M = np.column_stack([np.ones(3), v, v * np.log(1 / v)])
+    return float(np.linalg.solve(M, [m["Omega2"] for m in members])[0])
+
+
+def orders(members: list[dict], key: str, ref: dict) -> list[float]:
+    """Local orders in vs of the distances |m[key] - ref[key]| between successive members."""
+    d = [abs(m[key] - ref[key]) for m in members]
+    v = [m["vs"] for m in members]
+    return [math.log(d[i] / d[i + 1]) / math.log(v[i] / v[i + 1]) for i in range(len(d) - 1)]
+
+
 def numbers(quick: bool = False) -> dict:
     """Every number of the figure and of its report section."""
     N = {"coulomb": coulomb(SOURCE)}
@@ -194,7 +209,9 @@ def numbers(quick: bool = False) -> dict:
         c = next(m for m in N["contin_A"] if m["vs"] == SCIPY_VS[0])
         N["member_check"] = {"vs": SCIPY_VS[0], "contin": c["Omega2"], "scipy": N["scipy_A"][0]["Omega2"]}
         for name in PATHS:
-            N[f"aitken_{name}"] = aitken([m["Omega2"] for m in N[f"scipy_{name}"]][-3:])
+            ms = N[f"scipy_{name}"]
+            N[f"aitken_{name}"] = aitken([m["Omega2"] for m in ms][-3:])
+            N[f"logfit_{name}"] = [log_fit(ms[i:i + 3]) for i in range(len(ms) - 2)]
     return N
 
 
@@ -237,6 +254,11 @@ def smooth_figure(ctx) -> list[str]:
         a.xaxis.set_major_formatter(lambda x, pos: f"{x:g}")
         a.xaxis.set_minor_locator(NullLocator())
         a.xaxis.set_minor_formatter(NullFormatter())
+    if "logfit_B" in N:
+        ax.annotate(rf"B extrapolated to $v_s \to 0$ by $F_0 + v_s(a + b\ln(1/v_s))$: {N['logfit_B'][-1]:.4f}",
+                    xy=(0.072, N["logfit_B"][-1]), xytext=(0.09, 5.75), fontsize=8, color="#c8372d",
+                    arrowprops=dict(arrowstyle="->", color="#c8372d", lw=0.8))
+        ax.plot([0.072], [N["logfit_B"][-1]], marker="*", color="#c8372d", ms=9, clip_on=False)
     ax.set_xlabel(r"velocity scale $v_s$ (rad/s)")
     ax.set_ylabel(r"fold of cycles $\Omega_2$ (rad/s)")
     ax.set_title(r"(a) fold of cycles of the smooth model", loc="left")
@@ -294,12 +316,25 @@ def report_lines(ctx, image: str | None = None) -> list[str]:
         r.append(f"contin against scipy at vs = {c['vs']:g} (path A): {f(c['contin'], 12)} / "
                  f"{f(c['scipy'], 12)}.")
         r.append("")
+        r.append("Observed local orders in vs of the distances, ln(d_i/d_i+1)/ln(vs_i/vs_i+1), between successive "
+                 "scipy members: " + "; ".join(
+                     f"{name} {lab} " + ", ".join(f"{o:.2f}" for o in orders(N[f'scipy_{name}'], key, ref))
+                     for name in PATHS for key, lab in (("Omega2", "fold"), ("period", "period"),
+                                                        ("bit_speed_max", "max speed"))) + ".")
+        r.append("")
+        fits = N["logfit_B"]
+        b1, b2 = fits[-2], fits[-1]
         r.append(f"**Limit.** The two paths bracket Omega2* = {f(ref['Omega2'], 6)} from both sides, and both "
                  f"distances shrink as vs falls: {f(A[-1], 6)} (A) < Omega2* < {f(B[-1], 6)} (B) at vs = "
-                 f"{SCIPY_VS[-1]:.4g}. Neither sequence is in a regime where an extrapolation can be trusted: "
-                 f"a three-term (Aitken) extrapolation of path B gives {f(aitken(B[:3]), 4)} from its first three "
-                 f"members and {f(N['aitken_B'], 4)} from its last three (drifting towards Omega2*), path A's distance "
-                 "stalls near 0.148 for 0.13 <= vs <= 0.2 before it shrinks again (its extrapolation, "
-                 f"{f(N['aitken_A'], 4)}, means nothing). No limit within a tolerance is claimed beyond the bracket.")
+                 f"{SCIPY_VS[-1]:.4g}. Path B's distances follow d = vs (a + b ln(1/vs)) (d/vs grows linearly in "
+                 "ln(1/vs)); that form through successive triples of its members extrapolates to " +
+                 ", ".join(f"{f(x, 6)} ({x - ref['Omega2']:+.4f})" for x in fits) +
+                 f". Extrapolated limit: {f(b2, 5)} ± {abs(b2 - b1):.3f} (the change between the last two fits as "
+                 f"the tolerance), {'which contains' if abs(b2 - ref['Omega2']) <= abs(b2 - b1) else 'which does NOT contain'} "
+                 f"Omega2* (distance {abs(b2 - ref['Omega2']):.4f}). (A power law, Aitken, gives {f(aitken(B[:3]), 4)} "
+                 f"from the first three and {f(N['aitken_B'], 4)} from the last three: it misses the logarithm.) Path A "
+                 "is not in its asymptotic regime: its distance stalls near 0.148 for 0.13 <= vs <= 0.2 before it "
+                 f"shrinks again, and no extrapolation of it is claimed (Aitken: {f(N['aitken_A'], 4)}; the log form: "
+                 f"{f(N['logfit_A'][-1], 4)}).")
     r.append("")
     return r
