@@ -228,7 +228,7 @@ def smooth_figure(ctx) -> list[str]:
     fig, axs = plt.subplots(1, 2, figsize=(10.0, 4.0), layout="constrained")
     ax = axs[0]
     ax.axhline(ref["Omega2"], color="k", lw=1.0, ls=":")
-    ax.text(0.075, ref["Omega2"] + 0.04, rf"Coulomb fold $\Omega_2^*$ = {ref['Omega2']:.6f}",
+    ax.text(0.2, ref["Omega2"] + 0.04, rf"Coulomb fold $\Omega_2^*$ = {ref['Omega2']:.6f}",
             fontsize=8, ha="left", va="bottom")
     series = [("contin_A", "o", "#1d4f91", True, r"A: $\varepsilon = v_s^2$, contin"),
               ("scipy_A", "o", "#1d4f91", False, r"A: $\varepsilon = v_s^2$, scipy"),
@@ -249,23 +249,23 @@ def smooth_figure(ctx) -> list[str]:
     from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
     for a in axs:
         a.set_xscale("log")
-        a.set_xlim(0.07, 0.75)
-        a.xaxis.set_major_locator(FixedLocator([0.08, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6]))
+        a.set_xlim(0.044, 0.75)
+        a.xaxis.set_major_locator(FixedLocator([0.05, 0.07, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6]))
         a.xaxis.set_major_formatter(lambda x, pos: f"{x:g}")
         a.xaxis.set_minor_locator(NullLocator())
         a.xaxis.set_minor_formatter(NullFormatter())
     if "logfit_B" in N:
         ax.annotate(rf"B extrapolated to $v_s \to 0$ by $F_0 + v_s(a + b\ln(1/v_s))$: {N['logfit_B'][-1]:.4f}",
-                    xy=(0.072, N["logfit_B"][-1]), xytext=(0.09, 5.75), fontsize=8, color="#c8372d",
+                    xy=(0.046, N["logfit_B"][-1]), xytext=(0.06, 5.6), fontsize=8, color="#c8372d",
                     arrowprops=dict(arrowstyle="->", color="#c8372d", lw=0.8))
-        ax.plot([0.072], [N["logfit_B"][-1]], marker="*", color="#c8372d", ms=9, clip_on=False)
+        ax.plot([0.046], [N["logfit_B"][-1]], marker="*", color="#c8372d", ms=9, clip_on=False)
     ax.set_xlabel(r"velocity scale $v_s$ (rad/s)")
     ax.set_ylabel(r"fold of cycles $\Omega_2$ (rad/s)")
     ax.set_title(r"(a) fold of cycles of the smooth model", loc="left")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="center right", fontsize=8)
     b = axs[1]
     b.set_yscale("log")
-    x = np.array([0.08, 0.7])
+    x = np.array([0.05, 0.7])
     b.plot(x, 2.0 * x, color="0.5", lw=0.8)
     b.text(0.6, 1.3, r"$\propto v_s$", fontsize=8, color="0.4")
     from matplotlib.lines import Line2D
