@@ -186,3 +186,23 @@ def test_hopf_point_on_the_path(conv, vs):
     sp = continuation.locate(m, "Omega2", label="hopf", obj="fixed-point")
     assert abs(sp.value - om_h) < 1e-10
     assert sp.data["criticality"] == "subcritical"
+
+
+def test_the_figures_extrapolations_are_exact_on_their_forms():
+    """figures/smooth.py's extrapolations of the scipy sequences (reported in section 8 of
+    the reproduction report): ``log_fit`` recovers F0 of F0 + vs (a + b ln(1/vs)) from three
+    members exactly, ``aitken`` that of F0 + a vs^p at geometric vs; the local orders of
+    a power law are its exponent."""
+    import sys
+    from pathlib import Path
+    root = str(Path(__file__).resolve().parent.parent)
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    from figures import smooth
+    vs = [0.32, 0.2048, 0.131072]
+    F = lambda v: 5.2 + v * (0.7 + 2.0 * math.log(1 / v))
+    assert smooth.log_fit([{"vs": v, "Omega2": F(v)} for v in vs]) == pytest.approx(5.2, abs=1e-12)
+    G = lambda v: 5.2 - 3.0 * v ** 0.75
+    assert smooth.aitken([G(v) for v in vs]) == pytest.approx(5.2, abs=1e-12)
+    ms = [{"vs": v, "Omega2": G(v)} for v in vs]
+    assert smooth.orders(ms, "Omega2", {"Omega2": 5.2}) == pytest.approx([0.75, 0.75], abs=1e-12)
