@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 STAMP   = $(VENV)/.installed
 
-.PHONY: all test figures bench venv clean fig2 fig3 fig4 fig5 fig6 fig7 fig8 fig9 fig10 fig11 basins report
+.PHONY: all test figures bench venv clean fig2 fig3 fig4 fig5 fig6 fig7 fig8 fig9 fig10 fig11 smooth basins report
 
 all: test
 
@@ -22,7 +22,7 @@ test: $(STAMP)
 figures: $(STAMP)
 	$(PY) -m figures all
 
-fig2 fig3 fig4 fig5 fig6 fig7 fig8 fig9 fig10 fig11 basins report: $(STAMP)
+fig2 fig3 fig4 fig5 fig6 fig7 fig8 fig9 fig10 fig11 smooth basins report: $(STAMP)
 	$(PY) -m figures $@
 
 bench: $(STAMP)
