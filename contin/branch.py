@@ -269,7 +269,8 @@ class Branch:
         return [s for s in self.special if label is None or s.label == label]
 
     def _special(self, i: int, label: str, kind: str, message: str, monitor: str,
-                 data: dict | None = None) -> SpecialPoint:
+                 data: dict | None = None, located: bool = True,
+                 guess: tuple | None = None) -> SpecialPoint:
         """The special point at row ``i``; ``data`` as read from a file, else computed
         from the branch's problem (a ``"label"``, ``"kind"`` or ``"message"`` entry of
         the computed data renames the point)."""
@@ -279,7 +280,7 @@ class Branch:
             j = 1 if i == 0 else i - 1
             side = int(np.sign(self.P[j, k] - self.P[i, k]))
         if data is None:
-            data = self._special_data(i, monitor)
+            data = self._special_data(i, monitor, located, guess)
             label = data.pop("label", label)
             kind = data.pop("kind", kind)
             message = data.pop("message", message)
@@ -287,7 +288,8 @@ class Branch:
         return SpecialPoint(label, kind, i, self.parameters_at(i), self.point_summary(i), message,
                             self.object, list(self.free), monitor, self.U[i].copy(), side, dict(data))
 
-    def _special_data(self, i: int, monitor: str) -> dict:
+    def _special_data(self, i: int, monitor: str, located: bool = True,
+                      guess: tuple | None = None) -> dict:
         """Facts about the point at row ``i`` from its problem: e.g. a Hopf point's Lyapunov
         coefficient, a cycle's critical multiplier and its eigenvector; the zero-amplitude
         end of a smooth cycle branch is a Hopf point (see :mod:`contin.special`)."""
@@ -303,12 +305,25 @@ class Branch:
         else:
             data = {}
         if prob.kind == "cycle" and monitor.startswith("transversality[") and "label" not in data:
-            hopf = special.hopf_end(prob, self.U[i], p, self.free)
+            # an unlocated tangency is reported at the last point before it: a cycle
+            # shrinking onto a Hopf point is recognised there too (and refined)
+            if located:
+                hopf = special.hopf_end(prob, self.U[i], p, self.free)
+            elif guess is not None:
+                # the interpolated unknowns between the last point and the step's end (where
+                # the cycle collapsed) as the start of the Hopf point's refinement
+                hopf = special.hopf_end(prob, guess[0], guess[1], self.free, loose=True)
+            else:
+                hopf = None
             if hopf is not None:
                 row = hopf.pop("_row", None)
                 if row is not None:
                     self._hopf_row(i, *row)
+                elif not located and len(self.free) == 1:
+                    return data             # not refined: stays the unlocated tangency
+                # (on a curve the caller refines it: contin.curves._bautin_end)
                 data.update(hopf)
+                data["located"] = True
         return data
 
     def _hopf_row(self, i: int, u: np.ndarray, p: np.ndarray) -> None:

@@ -341,7 +341,16 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
                stop_reason=stop_reason, problem=prob)
     for ev in tr.events:
         if first <= ev.index < keep:
-            b.special.append(b._special(ev.index - first, ev.label, ev.kind, ev.message, ev.monitor))
+            guess = None
+            if ev.guess is not None:
+                gp = system.p.copy()
+                gp[system.free_idx] = ev.guess[system.n_u:]
+                guess = (ev.guess[:system.n_u], gp)
+            sp = b._special(ev.index - first, ev.label, ev.kind, ev.message, ev.monitor,
+                            located=ev.located, guess=guess)
+            if not ev.located and sp.data.get("located") is not True:
+                sp.data["located"] = False          # found between two points, not located
+            b.special.append(sp)
     return b
 
 
@@ -528,6 +537,11 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
     def wanted(b: Branch) -> list[SpecialPoint]:
         pts = [sp for sp in b.special if (sp.label == label if label else
                                           _is_default_label(sp.label, sp.kind))]
+        lost = [sp for sp in pts if sp.data.get("located") is False]
+        if lost:
+            reasons.append(f"a {lost[0].label} was found near {param}={lost[0].value:.10g} but "
+                           f"its location did not converge")
+        pts = [sp for sp in pts if sp.data.get("located") is not False]
         return [sp for sp in pts if lo - 1e-12 * max(1, abs(lo)) <= sp.value
                 <= hi + 1e-12 * max(1, abs(hi))]
 

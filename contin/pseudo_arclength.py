@@ -42,6 +42,8 @@ class Event:
     kind: str
     terminal: bool
     message: str
+    located: bool = True      # False: found in a step but its location did not converge
+    guess: np.ndarray | None = None   # then: the interpolated unknowns (never a branch point)
 
 
 #: Why a trace ended (``Trace.stop_kind``); ``Trace.stop_reason`` says it in words.
@@ -128,6 +130,57 @@ def touch(system: System, k: int, z: np.ndarray, tau: float, tol: float,
 
     w, it = _iterate(linear, np.append(z, tau), s, tol, max_iter)
     return w[:-1], float(w[-1]), it
+
+
+def along_step(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, k: int,
+               Ma: float, Mb: float, opts: ContinuationOptions):
+    """The zero of monitor ``k`` on the branch between the points ``y`` and ``z`` (where it
+    has the signs of ``Ma`` and ``Mb``): the Illinois variant of regula falsi in the
+    arclength along the step, each trial point a solution at its arclength (regular where
+    the monitor's bordered system is not, e.g. at a branch point).  Returns
+    ``(z, iterations, M, X)``; raises ConvergenceError."""
+    s = system.scale
+    L = float(t @ ((z - y) / s))
+    if not L > 0:
+        raise ConvergenceError("no arclength between the points")
+
+    def at(f):
+        w0 = y + f * (z - y)
+        border = lambda w, M, Mj: (float(t @ ((w - y) / s)) - f * L, t / s)
+        try:
+            w, it, _, M, X = newton(system, w0, border, opts.newton_tol, 4 * opts.max_newton)
+        except ConvergenceError:
+            # singular there (the branch point itself): the interpolated point counts only
+            # where it solves the equations (a straight branch)
+            G, _, M, _, X = system.evaluate(w0)
+            if not np.max(np.abs(G), initial=0.0) <= opts.newton_tol * (1.0 + float(np.max(np.abs(w0 / s)))):
+                raise
+            return w0, 1, M, X
+        return w, it, M, X
+
+    a, b, fa, fb = 0.0, 1.0, float(Ma), float(Mb)
+    total, side, best = 0, 0, None
+    for i in range(60):
+        f = b - fb * (b - a) / (fb - fa)
+        if not 0.0 < f < 1.0 or not a < f < b and not b < f < a:
+            f = 0.5 * (a + b)
+        w, it, M, X = at(f)
+        total += it
+        fc = float(M[k])
+        best = (w, total, M, X)
+        if abs(fc) <= opts.locate_tol * (1.0 + abs(fa) + abs(fb)) or abs(b - a) <= 1e-14:
+            return best
+        if (fc > 0) == (fb > 0):
+            b, fb = f, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a, fa = f, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+    raise ConvergenceError("regula falsi along the step did not converge")
 
 
 def tangent(J: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
@@ -259,7 +312,11 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     monitors = system.monitors
     watches = prob.watches
 
+    later: list[Event] = []     # special points not located in this step: reported at its end
+
     def done(kind: str, reason: str, **kw) -> Trace:
+        events.extend(dataclasses.replace(e, index=len(Y) - 1) for e in later)
+        later.clear()
         return Trace(Y, iters, events, reason, tangent=t, stop_kind=kind, **kw)
 
     while True:
@@ -318,13 +375,20 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 if (v0 - bd) * (v1 - bd) < 0 or (v1 == bd != v0):
                     found.append(((v0 - bd) / (v0 - v1), "bound", j))
         found.sort()
+        later.clear()
         for frac, what, k in found:
             z0 = y + frac * (z - y)
             itl = -1
             try:
                 if what == "monitor":
-                    zl, itl, _, Ml, Xl = newton(system, z0, _monitor(k), opts.locate_tol,
-                                                4 * opts.max_newton)
+                    try:
+                        zl, itl, _, Ml, Xl = newton(system, z0, _monitor(k), opts.locate_tol,
+                                                    4 * opts.max_newton)
+                    except ConvergenceError:
+                        # a singular bordered system (e.g. at a branch point): the zero of
+                        # the monitor along the branch, by regula falsi on the step
+                        zl, itl, Ml, Xl = along_step(system, y, z, t, k, mons[-1][k], Mz[k],
+                                                     opts)
                 elif what == "watch":
                     tau0 = float(prob.watch_minima(Xz)[1][k])
                     if not np.isfinite(tau0):
@@ -345,8 +409,36 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 if not (-0.1 * ds <= along_ <= 1.1 * ds and np.linalg.norm((zl - z0) / s) <= 2 * ds):
                     raise ConvergenceError("located outside the step")
             except ConvergenceError:
-                zl, itl = z0, -1  # the interpolated point, reported as such
-                Ml = mons[-1] + frac * (Mz - mons[-1])
+                # not located: no point is made up (an interpolated point solves nothing);
+                # the special point is reported at a computed point, saying so
+                itl = -1
+            if what == "monitor":
+                mon = monitors[k]
+                name, label, kind, terminal, msg = mon.name, mon.label, mon.kind, mon.terminal, mon.message
+            elif what == "watch":
+                w = watches[k]
+                name, label, kind, terminal, msg = (f"watch[{w.segment_label}:{w.name}]", w.label,
+                                                    "non-smooth", True, w.message)
+            if itl < 0:
+                if what == "bound":
+                    name = system.free[k]
+                    events.append(Event(len(Y) - 1, "end", f"bound[{name}]", "bound", True,
+                                        f"{name} reached its bound"))
+                    return done("bound", f"{name} reached its bound near {where(system, y)} "
+                                f"(location on the bound did not converge)")
+                if terminal:
+                    # the object exists up to here: the branch ends at its last point
+                    events.append(Event(len(Y) - 1, label, name, kind, terminal,
+                                        msg + " (location did not converge: reported at the "
+                                              "last point before it)", located=False,
+                                        guess=z0))
+                    return done("terminal", f"{msg} between {where(system, y)} and "
+                                f"{where(system, z)} (location did not converge)")
+                later.append(Event(-1, label, name, kind, terminal,
+                                   msg + " (location did not converge: reported at the end of "
+                                         "the step it was found in)", located=False,
+                                   guess=z0))
+                continue
             if what != "bound":
                 j = _inside(system, zl, bounds)
                 if j is not None:
@@ -375,16 +467,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 name = system.free[k]
                 events.append(Event(idx, "end", f"bound[{name}]", "bound", True,
                                     f"{name} reached its bound"))
-                return done("bound", f"{name} reached its bound {zl[n_u + k]:.10g}"
-                            + ("" if itl >= 0 else " (location did not converge)"))
-            if what == "monitor":
-                mon = monitors[k]
-                name, label, kind, terminal, msg = mon.name, mon.label, mon.kind, mon.terminal, mon.message
-            else:
-                w = watches[k]
-                name, label, kind, terminal, msg = (f"watch[{w.segment_label}:{w.name}]", w.label,
-                                                    "non-smooth", True, w.message)
-            msg += "" if itl >= 0 else " (location did not converge)"
+                return done("bound", f"{name} reached its bound {zl[n_u + k]:.10g}")
             events.append(Event(idx, label, name, kind, terminal, msg))
             if terminal:
                 return done("terminal", f"{msg} at {where(system, zl)}")
@@ -396,6 +479,8 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         Y.append(z)
         iters.append(it)
         mons.append(Mz)
+        events.extend(dataclasses.replace(e, index=len(Y) - 1) for e in later)
+        later.clear()
         watch.append(Wz)
         X = Xz
         if it <= 3:

@@ -30,6 +30,8 @@ import numpy as np
 #: the orbit has collapsed onto an equilibrium where its extent is below this
 #: (relative to 1 + |x0|)
 COLLAPSED = 1e-6
+#: ... and, at the last point before a tangency that could not be located, below this
+SHRINKING = 0.05
 #: and its period agrees with 2 pi / omega of the linearisation to this (relative: the
 #: located end keeps the period of the last traced cycle, off by O(amplitude^2) there)
 PERIOD_MATCH = 0.05
@@ -204,12 +206,15 @@ def refine_hopf(f, x: np.ndarray, p: np.ndarray, k: int, tol: float = 1e-13,
     raise ConvergenceError("Newton's method on the Hopf system did not converge")
 
 
-def hopf_end(prob, u: np.ndarray, p: np.ndarray, free: list[str]) -> dict | None:
+def hopf_end(prob, u: np.ndarray, p: np.ndarray, free: list[str],
+             loose: bool = False) -> dict | None:
     """Facts about a cycle point at its section's tangency: ``None`` unless the orbit (one
     segment on a section) has collapsed onto an equilibrium whose linearisation has a pair
     ``+-i omega`` with ``2 pi / omega`` equal to the period.  Then ``{"label": "hopf", ...}``
     with the frequency and, on a one-parameter branch, ``"_row": (u, p)``: the Hopf point
-    refined by Newton's method (unknowns ``x*`` and ``T = 2 pi / omega``)."""
+    refined by Newton's method (unknowns ``x*`` and ``T = 2 pi / omega``).  With ``loose``
+    (the last point before a tangency whose location did not converge) an orbit within
+    ``SHRINKING`` of the equilibrium counts as collapsing onto it."""
     if getattr(prob, "kind", "") != "cycle" or len(prob.segment_modes) != 1:
         return None
     if not prob.model.surfaces[prob.signature[0][1]].section:
@@ -219,7 +224,7 @@ def hopf_end(prob, u: np.ndarray, p: np.ndarray, free: list[str]) -> dict | None
     x0 = u[:n]
     X, _ = _pointdata(prob, u, p)
     extent = float(np.max(np.abs(X - x0[:, None]), initial=0.0)) if np.all(np.isfinite(X)) else math.inf
-    if not extent <= COLLAPSED * (1 + np.max(np.abs(x0))):
+    if not extent <= (SHRINKING if loose else COLLAPSED) * (1 + np.max(np.abs(x0))):
         return None
     ev = np.linalg.eigvals(_jacobian(prob, x0, p))
     T = float(sum(u[j] for j in prob.segment_time_index))

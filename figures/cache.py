@@ -60,14 +60,19 @@ def source_hash() -> str:
     return _SOURCES
 
 
-def cached(fn):
-    """Memoise ``fn`` on disk, keyed by its name, its arguments and :func:`source_hash`."""
+def cached(fn=None, *, engine: bool = True):
+    """Memoise ``fn`` on disk, keyed by its name, its arguments and :func:`source_hash`
+    (``engine=False``: a computation that does not use contin, e.g. a scipy reference,
+    keyed without it; its own source must then be among its arguments)."""
+    if fn is None:
+        return lambda f: cached(f, engine=engine)
+
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         directory, enabled = settings()
         if not enabled:
             return fn(*args, **kwargs)
-        text = repr((fn.__name__, args, sorted(kwargs.items()), source_hash()))
+        text = repr((fn.__name__, args, sorted(kwargs.items()), source_hash() if engine else "no engine"))
         key = hashlib.sha256(text.encode()).hexdigest()[:24]
         path = directory / f"{fn.__name__}-{key}.pkl"
         found = _read(path)

@@ -134,7 +134,7 @@ def _scipy_fold(v: dict, om: float, psi: float, method: str) -> dict:
             "bit_speed_max": top}
 
 
-@cached
+@cached(engine=False)          # scipy only: kept when contin changes
 def scipy_path(q: float, vss: tuple, guess: tuple, source: str) -> list[dict]:
     """The scipy folds along ``eps = q vs^2``, each from the secant prediction (in log vs)
     of the two before (LSODA: the small eps are stiff)."""

@@ -157,8 +157,10 @@ def model(convention: str | None = None, **values: float) -> HybridModel:
     m.add_transition("free", "phase", "free", reset=[x1, x2, x3 - 2 * math.pi])
     m.add_observable("position", x1, "m")
     m.add_observable("velocity", x2, "m/s")
+    # detect: the one-impact orbit's multipliers are tested along its branches (it
+    # period-doubles, e.g. at A = 0.5, c = 0.05, w = 0.98118934537)
     m.add_object(CycleObject("one-impact", segments=[("free", "impact"), ("free", "phase")],
-                             guess=one_impact_start))
+                             guess=one_impact_start, detect=True))
     m.add_object(CycleObject("non-impacting", segments=[("free", "phase")],
                              guess=non_impacting_start))
     return m.with_values(**values)
