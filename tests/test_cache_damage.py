@@ -174,7 +174,12 @@ def test_live_holder_is_never_run_beside_and_dead_one_is_taken_over(tmp_path, mo
         compiled._SPAWNED.clear()
         fn = _small()
         assert compiled.cached(fn, "test", "live-holder") is fn
-        assert not compiled._SPAWNED and not list(tmp_path.glob(".*.casadi"))
+        # no second compiler: the function waits in the queue for the running one
+        assert not compiled._SPAWNED
+        assert [q.name for q in tmp_path.glob(".*.casadi")] == [q.name for q in compiled.queued(tmp_path)]
+        assert len(compiled.queued(tmp_path)) == 1
+        assert compiled.cached(fn, "test", "live-holder") is fn     # queued once
+        assert len(compiled.queued(tmp_path)) == 1
     finally:
         holder.kill()
         holder.wait()
@@ -185,6 +190,34 @@ def test_live_holder_is_never_run_beside_and_dead_one_is_taken_over(tmp_path, mo
     assert fd is not None
     assert compiled.slot_holder(tmp_path)[0] == os.getpid()     # taken over, held by us now
     os.close(fd)
+
+
+def test_queued_functions_are_built_by_the_next_worker(tmp_path, monkeypatch):
+    """Functions missed while a compiler runs are queued; a worker builds its own function,
+    then the queue (each entry claimed by a rename), and leaves nothing behind."""
+    monkeypatch.setenv("CONTIN_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CONTIN_COMPILE", "background")
+    compiled._LOADED.clear()
+    compiled._SPAWNED.clear()
+    import casadi as ca
+    x = ca.SX.sym("x", 2)
+    fns = [ca.Function(f"tiny{k}", [x], [ca.vertcat(x[0] * x[1] + k, ca.exp(x[0]))]) for k in range(2)]
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(tmp_path / compiled.SLOT)],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline() == "held\n"
+        for k, f in enumerate(fns):
+            assert compiled.cached(f, "test", f"queue{k}") is f
+        assert len(compiled.queued(tmp_path)) == 2
+    finally:
+        holder.kill()
+        holder.wait()
+    assert compiled.build_queue(tmp_path) == 0
+    assert len(libraries(tmp_path)) == 2 and not compiled.queued(tmp_path)
+    compiled._LOADED.clear()
+    for k, f in enumerate(fns):
+        lib = compiled.cached(f, "test", f"queue{k}")
+        assert lib is not f and float(lib([0.5, 2.0])[0]) == 1.0 + k
 
 
 def test_sync_build_leaves_no_compiler_and_no_leftovers(tmp_path, monkeypatch):
