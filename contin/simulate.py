@@ -4,7 +4,7 @@ Used to build initial guesses for the shooting problems (Newton then refines
 them) and for brute-force checks.  Vector fields, guards and resets come from
 the model declaration, as CasADi functions.  Non-stiff segments are integrated
 by contin's own adaptive explicit extrapolation (:func:`_explicit_ivp`: the
-extrapolated midpoint rule of :mod:`contin.flow`, order 8, one CasADi call per
+extrapolated midpoint rule of :mod:`contin.flow`, order 12, one CasADi call per
 step), so that a guess needs no scipy; stiff ones by scipy's Radau (imported only
 then).
 """
@@ -92,9 +92,9 @@ class _Budget(Exception):
     pass
 
 
-#: Step-number sequence of the simulations' explicit extrapolation (order 8; its error
-#: estimate is that of the order-6 entry).
-SIM_SEQUENCE = (2, 4, 6, 8)
+#: Step-number sequence of the simulations' explicit extrapolation (order 12; its error
+#: estimate is that of the order-10 entry: long steps, few Python round trips).
+SIM_SEQUENCE = (2, 4, 6, 8, 10, 12)
 #: Vector-field evaluations of one such step.
 _STEP_EVALUATIONS = sum(SIM_SEQUENCE) - len(SIM_SEQUENCE) + 1
 
