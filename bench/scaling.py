@@ -109,7 +109,8 @@ except Exception as e:
 
 #: integration variants: the engine's own choice, and explicit steps throughout (the stiffness
 #: switch moved out of reach: ``resolution`` near its upper limit)
-VARIANTS = {"default": {}, "explicit": {"resolution": 99.0}}
+VARIANTS = {"default": {}, "explicit": {"resolution": 99.0}, "stepwise": {"form": "stepwise"},
+            "unrolled": {"form": "unrolled"}}
 POINTS = 12                           # points per measured branch (from Omega2 = 3)
 CHILD_TIMEOUT = 240.0                 # s per child (one N, one variant)
 CHILD_MEMORY_MB = float(os.environ.get("CONTIN_BENCH_CHILD_MB", 4096))   # address space per child

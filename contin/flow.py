@@ -59,6 +59,16 @@ class IntegrationOptions:
         Largest ``(T/steps) * max(-Re lambda(f_x))`` (step length times the fastest decay rate of the
         vector field's Jacobian) for which the explicit scheme is used (default 2.0);
         beyond it a segment counts as stiff.
+    form : {"auto", "unrolled", "stepwise"}
+        How a segment's macro steps enter the problem's expressions (default ``"auto"``).
+        ``"unrolled"``: every step inlined, one flat ``SX`` expression (fastest to evaluate,
+        but its size, and the memory and time to build it and its Jacobian, grow with steps x
+        the size of one step).  ``"stepwise"``: one CasADi function for one macro step, called
+        once per step (``SX`` call nodes, ``never_inline``): the expression holds one step
+        plus ``steps`` calls, and its Jacobians come from CasADi's AD of the calls (about 3 to
+        5 times the unrolled form's evaluation cost, same numbers).  ``"auto"``: stepwise
+        where the unrolled Jacobian's estimated size (:func:`unrolled_size`) exceeds
+        :data:`UNROLL_LIMIT`, else unrolled; decided per flow (segment, dense samples).
     """
 
     steps: int = 12
@@ -69,8 +79,12 @@ class IntegrationOptions:
     max_steps: int = 768
     tolerance: float = 1e-11
     stiff_sequence: tuple[int, ...] = (2, 6, 10, 14, 22)
+    form: str = "auto"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.form, str) or self.form not in FORMS:
+            raise OptionError(f"integration option form must be one of {', '.join(FORMS)}, "
+                              f"got {self.form!r}")
         if isinstance(self.resolution, bool) or not (isinstance(self.resolution, (int, float))
                                                      and 0 < self.resolution < 100):
             raise OptionError(f"integration option resolution must lie in (0, 100), "
@@ -114,6 +128,19 @@ class IntegrationOptions:
 
 
 EXPLICIT, STIFF = "explicit", "stiff"
+AUTO, UNROLLED, STEPWISE = "auto", "unrolled", "stepwise"
+FORMS = (AUTO, UNROLLED, STEPWISE)
+#: ``form="auto"``: a flow whose unrolled Jacobian would hold more than this many
+#: instructions (:func:`unrolled_size`: steps x instructions of one step x (states + 2)) is
+#: built stepwise.  Measured (CasADi's virtual machine): the unrolled kernel of the lumped
+#: drill-string with N = 4 (8 states, 12 steps per segment, about 4,000 instructions per
+#: step, size 0.47 million per segment) holds 0.9 million instructions, takes 0.5 s and
+#: 0.1 GB to build and 2.1 ms per call; its stepwise twin takes 0.01 s to build and 11 ms
+#: per call.  Below the limit the unrolled form is the faster one; above it the build's
+#: memory (about 200 bytes per instruction) becomes the constraint.  The built-in models'
+#: segments (2 to 4 states, at most about 40 steps in their tests) stay unrolled; the
+#: pendulum's up to about 700 steps.
+UNROLL_LIMIT = 1_500_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -183,6 +210,20 @@ def semi_implicit_step(f: Field, fx: Field, x: ca.SX, h: ca.SX, p: ca.SX,
     return _tableau(rows, sequence)
 
 
+def stepwise(form: str, steps: int, step: ca.Function) -> bool:
+    """Whether a flow of ``steps`` calls of ``step`` is built stepwise (see
+    :class:`IntegrationOptions`, ``form``)."""
+    if form == AUTO:
+        return unrolled_size(steps, step) > UNROLL_LIMIT
+    return form == STEPWISE
+
+
+def unrolled_size(steps: int, step: ca.Function) -> int:
+    """Estimated instructions of the unrolled flow's Jacobian in its start state, time and
+    a free parameter: ``steps * instructions(step) * (states + 2)``."""
+    return steps * step.n_instructions() * (step.size1_in(0) + 2)
+
+
 def _step_function(f: Field, n: int, m: int, sequence: Sequence[int], scheme: str) -> ca.Function:
     xs_, hs_, ps_ = ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m)
     if scheme == STIFF:
@@ -194,18 +235,23 @@ def _step_function(f: Field, n: int, m: int, sequence: Sequence[int], scheme: st
 
 
 def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
-                sequence: Sequence[int], scheme: str = EXPLICIT) -> tuple[list[ca.SX], ca.SX]:
+                sequence: Sequence[int], scheme: str = EXPLICIT,
+                form: str = UNROLLED) -> tuple[list[ca.SX], ca.SX]:
     """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T`` and the
     summed error estimate of the steps.
 
     One step is built symbolically once, as a CasADi function, and called
-    ``steps`` times (the calls inline in C++, which keeps building fast).
+    ``steps`` times: inlined (``form`` unrolled; the calls inline in C++, which keeps
+    building fast) or kept as call nodes (stepwise; see :class:`IntegrationOptions`).
     """
     n, m = x0.shape[0], p.shape[0]
     if is_constant(f, n, m):
         v = f(x0, p)
         return [x0 + (T * j / steps) * v for j in range(steps + 1)], ca.SX(0)
     step = _step_function(f, n, m, sequence, scheme)
+    if stepwise(form, steps, step):
+        step = ca.Function(f"step_{scheme}", step.sx_in(), step.call(step.sx_in()),
+                           {"never_inline": True})
     h = T / steps
     xs = [x0]
     err = ca.SX(0)
@@ -226,7 +272,7 @@ def segment_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptio
                  plan: SegmentPlan) -> tuple[list[ca.SX], ca.SX]:
     """Macro-step states ``[x0, ..., x(T)]`` of one segment and its error estimate."""
     seq = opts.stiff_sequence if plan.scheme == STIFF else opts.sequence
-    return flow_points(f, x0, T, p, plan.steps, seq, plan.scheme)
+    return flow_points(f, x0, T, p, plan.steps, seq, plan.scheme, opts.form)
 
 
 def flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
@@ -245,5 +291,5 @@ def dense_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions
     plan = plan or SegmentPlan(opts.steps)
     k = max(opts.dense_steps, 2 * plan.steps)
     if plan.scheme == STIFF:
-        return flow_points(f, x0, T, p, k, opts.stiff_sequence[:3], STIFF)[0]
-    return flow_points(f, x0, T, p, k, opts.dense_sequence)[0]
+        return flow_points(f, x0, T, p, k, opts.stiff_sequence[:3], STIFF, opts.form)[0]
+    return flow_points(f, x0, T, p, k, opts.dense_sequence, EXPLICIT, opts.form)[0]
