@@ -15,8 +15,9 @@ of order 12) integrates a 5 s slip arc of the drill-string pendulum to about
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import casadi as ca
 
@@ -224,6 +225,66 @@ def unrolled_size(steps: int, step: ca.Function) -> int:
     return steps * step.n_instructions() * (step.size1_in(0) + 2)
 
 
+@dataclasses.dataclass
+class LiftedFlow:
+    """A flow built as free symbols (see :func:`lifting`): its nodes ``Z`` (states x steps)
+    and step errors ``E`` (1 x steps) stand for ``steps`` calls of ``step`` from ``x0``
+    with step ``h`` and parameters ``p`` (expressions of the problem's symbols)."""
+
+    step: ca.Function
+    steps: int
+    x0: ca.SX
+    h: ca.SX
+    p: ca.SX
+    Z: ca.SX
+    E: ca.SX
+
+
+_LIFTED: list[LiftedFlow] | None = None
+_MARKED = True
+
+
+@contextlib.contextmanager
+def lifting(marked: bool = True) -> Iterator[list[LiftedFlow]]:
+    """While active, every (non-constant) flow is built *lifted*: its nodes are fresh
+    symbols, recorded in the yielded list, so that a problem's expressions become functions
+    of its unknowns and those symbols (``Problem.kernel`` then composes the flows over the
+    steps with ``mapaccum``).  The symbols pass through one ``never_inline`` call of a
+    function whose derivative in ``(x0, h, p)`` is zero: a derivative of a lifted flow
+    (which would be wrong) shows in the expression as a call of that function's derivative
+    (:func:`differentiates_lifted`), and the caller falls back to the direct form.  With
+    ``marked`` false the nodes are the bare symbols (for a build already checked so)."""
+    global _LIFTED, _MARKED
+    saved, _LIFTED, _MARKED = (_LIFTED, _MARKED), [], marked
+    try:
+        yield _LIFTED
+    finally:
+        _LIFTED, _MARKED = saved
+
+
+LIFT = "lifted_flow"
+
+
+def differentiates_lifted(fn: ca.Function) -> bool:
+    """Whether ``fn`` calls a derivative of a lifted flow's marker (see :func:`lifting`)."""
+    return any(LIFT in g.name() and g.name() != LIFT for g in fn.find_functions())
+
+
+def _lifted(step: ca.Function, steps: int, x0: ca.SX, h: ca.SX, p: ca.SX) -> tuple[list[ca.SX], ca.SX]:
+    n, m = x0.shape[0], p.shape[0]
+    Z, E = ca.SX.sym("z", n, steps), ca.SX.sym("e", 1, steps)
+    _LIFTED.append(LiftedFlow(step, steps, x0, h, p, Z, E))
+    if not _MARKED:
+        return [x0] + [Z[:, j] for j in range(steps)], ca.sum2(E)
+    xs, hs, ps, zs, es, c = (ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m),
+                             ca.SX.sym("z", n, steps), ca.SX.sym("e", 1, steps), ca.SX.sym("c"))
+    # value Z, E (c = 0); structurally dependent on (x0, h, p), so a derivative shows
+    dep = c * (ca.sum1(xs) + hs + ca.sum1(ps))
+    mark = ca.Function(LIFT, [xs, hs, ps, zs, es, c], [zs + dep, es + dep], {"never_inline": True})
+    Zl, El = mark(x0, h, p, Z, E, 0)
+    return [x0] + [Zl[:, j] for j in range(steps)], ca.sum2(El)
+
+
 def _step_function(f: Field, n: int, m: int, sequence: Sequence[int], scheme: str) -> ca.Function:
     xs_, hs_, ps_ = ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m)
     if scheme == STIFF:
@@ -249,10 +310,12 @@ def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
         v = f(x0, p)
         return [x0 + (T * j / steps) * v for j in range(steps + 1)], ca.SX(0)
     step = _step_function(f, n, m, sequence, scheme)
+    h = T / steps
+    if _LIFTED is not None:
+        return _lifted(step, steps, x0, h, p)
     if stepwise(form, steps, step):
         step = ca.Function(f"step_{scheme}", step.sx_in(), step.call(step.sx_in()),
                            {"never_inline": True})
-    h = T / steps
     xs = [x0]
     err = ca.SX(0)
     for _ in range(steps):

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from .. import compiled
-from ..flow import IntegrationOptions, SegmentPlan
+from ..flow import IntegrationOptions, LiftedFlow, SegmentPlan, differentiates_lifted, lifting
 from ..model import HybridModel
 from .segments import Watch, interior_minimum, lower_bound_sx, touching
 
@@ -96,6 +96,21 @@ class _Batched:
         return [r.reshape(shape, order="F").copy() for r, shape in zip(self._res, self._shapes)]
 
 
+def _extras(ex: Expressions) -> ca.SX:
+    """The kernel's extra outputs: error estimate per segment, each watch's lower bound,
+    each watch's values, rates and times at the macro-step nodes."""
+    errors = ex.errors if ex.errors is not None else ca.SX(0, 1)
+    bounds = [lower_bound_sx(t, v, r, w.own_exit) for w, v, r, t in (ex.watch or [])]
+    return ca.vertcat(errors, *bounds, *[ca.vertcat(v.T, r.T, t.T) for _, v, r, t in (ex.watch or [])])
+
+
+def _rows(F: ca.SX, M: ca.SX, pinned: tuple[int, ...]) -> tuple[ca.SX, ca.SX]:
+    """``G = [F; M[pinned]]`` and the other monitors."""
+    active = [k for k in range(M.shape[0]) if k not in pinned]
+    G = ca.vertcat(F, *[M[k] for k in pinned])
+    return G, (ca.vertcat(*[M[k] for k in active]) if active else ca.SX(0, 1))
+
+
 class Problem:
     """Base class: see the module docstring for the contract."""
 
@@ -119,9 +134,7 @@ class Problem:
         errors = ex.errors if ex.errors is not None else ca.SX(0, 1)
         self.watches: list[Watch] = [w for w, *_ in (ex.watch or [])]
         self.watch_nodes = [int(v.shape[1]) for _, v, _, _ in (ex.watch or [])]
-        bounds = [lower_bound_sx(t, v, r, w.own_exit) for w, v, r, t in (ex.watch or [])]
-        extra = [errors] + bounds + [ca.vertcat(v.T, r.T, t.T) for _, v, r, t in (ex.watch or [])]
-        self._extra = ca.vertcat(*extra)
+        self._extra = _extras(ex)
         self.n_extra = int(self._extra.shape[0])
         self._touch: dict[int, ca.Function] = {}
         p = model.psym
@@ -134,6 +147,11 @@ class Problem:
         # instance of an identical model, whose symbols differ)
         self._u, self._p, self._F, self._M = u, p, F, M
         self._kernels: dict[tuple, ca.Function] = {}
+        # a flow built stepwise (flow.IntegrationOptions.form): the kernel composes the
+        # lifted flows with mapaccum (see kernel)
+        self.stepwise = any(g.name().startswith("step_") for g in
+                            ca.Function("probe", [u, p], [F, M, self._extra]).find_functions())
+        self._twin: tuple | None = None
         orbit = ca.horzcat(*ex.orbit) if ex.orbit else ca.SX(len(model.state_names), 0)
         times = ca.horzcat(*ex.orbit_time) if ex.orbit_time else ca.SX(1, 0)
         self.segment_samples = [o.shape[1] for o in ex.orbit]
@@ -193,20 +211,100 @@ class Problem:
         """
         key = (tuple(free), tuple(pinned))
         if key not in self._kernels:
-            p = self._p
-            y = ca.vertcat(self._u, *[p[i] for i in free])
-            active = [k for k in range(self.n_monitors) if k not in pinned]
-            G = ca.vertcat(self._F, *[self._M[k] for k in pinned])
-            M = ca.vertcat(*[self._M[k] for k in active]) if active else ca.SX(0, 1)
-            # one Jacobian of the stacked outputs: the forward sweeps through the flow are shared
-            GM = ca.vertcat(G, M)
-            JGM = ca.jacobian(GM, y)
-            ng = G.shape[0]
-            out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]), self._extra)
             name = "kernel_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
-            fn = ca.Function(name, [self._u, p], [out])
-            self._kernels[key] = compiled.cached(fn, *self._identity(), f"kernel{key}")
+            fn = self._composed_kernel(name, tuple(free), tuple(pinned)) if self.stepwise else None
+            if fn is None:
+                p = self._p
+                y = ca.vertcat(self._u, *[p[i] for i in free])
+                G, M = _rows(self._F, self._M, pinned)
+                # one Jacobian of the stacked outputs: the forward sweeps through the flow are shared
+                GM = ca.vertcat(G, M)
+                JGM = ca.jacobian(GM, y)
+                ng = G.shape[0]
+                out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]), self._extra)
+                fn = ca.Function(name, [self._u, p], [out])
+            if fn.is_a("SXFunction") or getattr(compiled, "CACHES_MX", False):
+                fn = compiled.cached(fn, *self._identity(), f"kernel{key}")
+            self._kernels[key] = fn
         return self._kernels[key]
+
+    def _lifted_twin(self, marked: bool) -> tuple:
+        """The problem's expressions built once more with every flow lifted
+        (:func:`contin.flow.lifting`): ``(u, flows, F, M, extra)``."""
+        twin = object.__new__(type(self))
+        twin.__dict__.update(model=self._built, _built=self._built, obj_name=self.obj_name,
+                             opts=self.opts, unknown_names=[], monitors=[], segment_modes=[],
+                             segment_labels=[], segment_time_index=[], _plan=self.plan,
+                             watch_exprs=[])
+        with lifting(marked) as flows:
+            u, ex = twin._build()
+        return u, list(flows), ex.F, ex.M, _extras(ex)
+
+    def _composed_kernel(self, name: str, free: tuple[int, ...],
+                         pinned: tuple[int, ...]) -> ca.Function | None:
+        """The kernel of :meth:`kernel` for stepwise flows, as an ``MX`` function.
+
+        Each segment's macro steps are composed with ``mapaccum`` of one step function
+        (expression size one step, whatever the number of steps); its nodes'
+        sensitivities come from CasADi's forward AD through that composition, in exactly
+        the directions the segment depends on (its start state, its time, the free
+        parameters: vectorised inside the step).  The rest of the problem is an ``SX``
+        function of the unknowns and the lifted nodes, differentiated directly; the chain
+        rule joins the two.  None where the problem's expressions differentiate a flow
+        themselves (e.g. a monodromy matrix in a monitor), which the lifted form cannot
+        represent: the direct (``SX`` call-node) kernel serves there."""
+        if self._twin is None:
+            u, flows, F, M, extra = self._lifted_twin(marked=True)
+            probe = ca.Function("probe", [u, self._built.psym, *[a for fl in flows for a in (fl.Z, fl.E)]],
+                                [F, M])
+            self._twin = False if differentiates_lifted(probe) else self._lifted_twin(marked=False)
+        if self._twin is False:
+            return None
+        u, flows, F, M, extra = self._twin
+        p = self._built.psym
+        G, Mact = _rows(F, M, pinned)
+        GM = ca.vertcat(G, Mact)
+        outs = ca.vertcat(GM, extra)
+        used = [fl for fl in flows if ca.depends_on(outs, ca.vertcat(ca.vec(fl.Z), ca.vec(fl.E)))]
+        zs = [a for fl in used for a in (fl.Z, fl.E)]
+        zall = ca.vertcat(*[ca.vec(z) for z in zs]) if zs else ca.SX(0, 1)
+        if any(not (fl.p.is_symbolic() and ca.is_equal(fl.p, p)) or ca.depends_on(
+                ca.vertcat(fl.x0, fl.h), zall) for fl in used):
+            return None
+        y = ca.vertcat(u, *[p[i] for i in free])
+        # the direct part: values, derivatives in y and in every flow's nodes (sparse)
+        direct = ca.Function("direct", [u, p, *zs], [GM, ca.jacobian(GM, y), extra] +
+                             [ca.jacobian(GM, ca.vec(fl.Z)) for fl in used])
+        # each flow's start state and step length, with their derivatives in y
+        starts = ca.Function("starts", [u, p], [a for fl in used for a in
+                                                (fl.x0, fl.h, ca.jacobian(ca.vertcat(fl.x0, fl.h), y))])
+        U, P = ca.MX.sym("u", u.shape[0]), ca.MX.sym("p", p.shape[0])
+        nf = len(free)
+        st = starts(U, P) if used else []
+        st = [st] if not isinstance(st, (list, tuple)) else st
+        nodes, sens = [], []
+        for k, fl in enumerate(used):
+            x0, h, dxh = st[3 * k: 3 * k + 3]
+            n = fl.x0.shape[0]
+            a, b, q = ca.MX.sym("x0", n), ca.MX.sym("h"), ca.MX.sym("q", nf)
+            slot = {i: j for j, i in enumerate(free)}
+            pe = ca.vertcat(*[q[slot[i]] if i in slot else P[i] for i in range(p.shape[0])])
+            acc = fl.step.mapaccum(f"steps{k}", fl.steps, [0], [0])
+            X, E = acc(a, ca.repmat(b, 1, fl.steps), ca.repmat(pe, 1, fl.steps))
+            S = ca.jacobian(ca.vec(X), ca.vertcat(a, b, q))       # nodes in (x0, h, free p)
+            flow = ca.Function(f"flow{k}", [a, b, q, P], [X, E, S])
+            Xk, Ek, Sk = flow(x0, h, ca.vertcat(*[P[i] for i in free]), P)
+            nodes += [Xk, Ek]
+            # d(x0, h, free p)/dy: the start's derivatives, and the identity on the free p
+            dy = ca.vertcat(dxh, ca.horzcat(ca.MX(nf, u.shape[0]), ca.MX.eye(nf)))
+            sens.append(ca.mtimes(Sk, dy))
+        Gm, Jd, Xm, *Jz = direct(U, P, *nodes)
+        J = Jd
+        for Jk, Sk in zip(Jz, sens):
+            J = J + ca.mtimes(Jk, Sk)
+        ng = G.shape[0]
+        out = ca.vertcat(Gm[:ng], ca.vec(J[:ng, :]), Gm[ng:], ca.vec(J[ng:, :]), Xm)
+        return ca.Function(name, [U, P], [out])
 
     def second_derivatives(self, free: tuple[int, ...]) -> ca.Function:
         """``(u, p) -> H`` with ``H[i, j*d + k] = d2 F_i / dy_j dy_k``, ``y = [u, p[free]]``,
