@@ -141,7 +141,7 @@ FORMS = (AUTO, UNROLLED, STEPWISE)
 #: memory (about 200 bytes per instruction) becomes the constraint.  The built-in models'
 #: segments (2 to 4 states, at most about 40 steps in their tests) stay unrolled; the
 #: pendulum's up to about 700 steps.
-UNROLL_LIMIT = 1_500_000
+UNROLL_LIMIT = 400_000
 
 
 @dataclasses.dataclass(frozen=True)
