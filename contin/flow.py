@@ -200,7 +200,14 @@ def semi_implicit_step(f: Field, fx: Field, x: ca.SX, h: ca.SX, p: ca.SX,
     for n in sequence:
         hn = h / n
         A = I - hn * J
-        solve = lambda b, A=A: ca.solve(A, b)
+        if n_x > 2:
+            # factored once per substep length (QR, as ca.solve does) for the n + 1 solves:
+            # about five times fewer instructions than a factorisation each at 8 to 32
+            # states (for two states a solve each is as cheap and kept as it was)
+            Q, R = ca.qr(A)
+            solve = lambda b, Q=Q, R=R: ca.solve(R, ca.mtimes(Q.T, b))
+        else:
+            solve = lambda b, A=A: ca.solve(A, b)
         d = solve(hn * f(x, p))
         y = x + d
         for _ in range(1, n):
