@@ -1,0 +1,163 @@
+"""The stepwise flow form (``IntegrationOptions.form``) against the unrolled one, and the
+lumped drill-string at a size the unrolled form cannot build.
+
+* Equality: for the same plan the stepwise problem's kernel (residual, Jacobian, monitors,
+  their Jacobian, extras = error estimates and watch data) and its point data equal the
+  unrolled problem's to 1e-12 relative, on the pendulum drill-string (cycle, grazing orbit,
+  a fold-curve kernel with a pinned monitor and two free parameters), the impact
+  oscillator (watches of the stop inside the free flight), the belt (``holds`` conditions,
+  ``where`` surfaces) and the smooth drill-string's oscillation (a section cycle whose
+  monitors differentiate the flow, served by the call-node kernel).
+* Size: the stepwise kernel's expression does not grow with the number of steps.
+* The lumped drill-string: N = 2, the fold located with both forms agrees to 1e-10; N = 8
+  (16 states), located in a child process whose peak memory is checked, against a
+  brute-force check written here with scipy (``solve_ivp`` of the chain's own right-hand
+  side from tests/test_lumped.py): the located orbit's slip arc, integrated independently,
+  ends where the stick segment starts with the bit speed and its rate both zero (the
+  tangential arrival that defines the fold), and the stick segment closes the orbit.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from contin import IntegrationOptions, OptionError, continuation
+from contin.compiled import Evaluator
+from contin.flow import SegmentPlan
+from contin.models import belt, drillstring, drillstring_smooth, impact, lumped_drillstring
+
+from test_lumped import chain_rhs
+
+UNROLLED, STEPWISE = IntegrationOptions(form="unrolled"), IntegrationOptions(form="stepwise")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.max(np.abs(a - b) / (1.0 + np.abs(b)), initial=0.0))
+
+
+def both(model, obj, free, pinned=(), plan=None, composed=True):
+    """Kernel outputs and point data of the unrolled and the stepwise problem at the
+    object's initial guess (perturbed off the orbit, so that no residual is zero)."""
+    a = continuation.problem(model, obj, UNROLLED, plan)
+    b = continuation.problem(model, obj, STEPWISE, plan or a.plan)
+    assert not a.stepwise and b.stepwise
+    free = tuple(model.index(f) for f in free)
+    ka, kb = a.kernel(free, pinned), b.kernel(free, pinned)
+    assert ka.is_a("SXFunction")
+    assert kb.is_a("MXFunction") == composed        # composed, or the call-node fallback
+    u = a.guess(model.values) * (1 + 1e-3 * np.sin(np.arange(a.n)))
+    p = model.pvec(model.values)
+    ya, yb = Evaluator(ka)(u, p), Evaluator(kb)(u, p)
+    assert ya.shape == yb.shape and np.all(np.isfinite(ya))
+    pa = [np.array(x) for x in a.pointdata(u, p)]
+    pb = [np.array(x) for x in b.pointdata(u, p)]
+    return a, ya, yb, pa, pb
+
+
+@pytest.mark.parametrize("model,obj,free,pinned", [
+    (drillstring.pendulum(), "stick-slip", ["Omega2"], ()),
+    (drillstring.pendulum(), "stick-slip", ["Omega2", "k2"], (0,)),
+    (drillstring.pendulum(), "unstable", ["Omega2"], ()),
+    (impact.model(), "one-impact", ["A"], ()),
+    (belt.model(), "stick-slip", ["v"], ()),
+])
+def test_stepwise_kernel_equals_unrolled(model, obj, free, pinned):
+    prob, ya, yb, pa, pb = both(model, obj, free, pinned)
+    assert rel(yb, ya) < 1e-12
+    n_eq = prob.n + len(pinned)
+    d = prob.n + len(free)
+    assert np.any(ya[n_eq: n_eq + n_eq * d] != 0)                 # a Jacobian was compared
+    assert prob.n_extra > len(prob.segment_modes) or not prob.watches
+    for x, y in zip(pb, pa):
+        assert x.shape == y.shape and rel(x, y) < 1e-12
+
+
+def test_section_cycle_with_monodromy_monitors_uses_the_call_node_kernel():
+    """The smooth drill-string's oscillation (one segment on a section) has monitors built
+    from its monodromy matrix: a derivative of the flow inside the problem, which the
+    lifted (composed) kernel refuses; the call-node kernel gives the unrolled numbers."""
+    m = drillstring_smooth.pendulum("physical", eps=0.5)
+    prob, ya, yb, pa, pb = both(m, "oscillation", ["Omega2"], composed=False)
+    assert any(mon.kind == "smooth" for mon in prob.monitors)      # multiplier monitors
+    assert rel(yb, ya) < 1e-12
+    for x, y in zip(pb, pa):
+        assert rel(x, y) < 1e-12
+
+
+def test_stepwise_expression_does_not_grow_with_the_steps():
+    m = drillstring.pendulum()
+    sizes = []
+    for steps in (12, 96):
+        prob = continuation.problem(m, "stick-slip", STEPWISE, (SegmentPlan(steps), SegmentPlan(steps)))
+        sizes.append(prob.kernel((m.index("Omega2"),)).n_nodes())
+    assert sizes[0] == sizes[1]
+    unrolled = [continuation.problem(m, "stick-slip", UNROLLED, (SegmentPlan(s), SegmentPlan(s)))
+                .kernel((m.index("Omega2"),)).n_instructions() for s in (12, 24)]
+    assert unrolled[1] > 1.8 * unrolled[0]                      # the unrolled one does grow
+
+
+def test_form_option_is_checked_and_keyed():
+    with pytest.raises(OptionError, match="form"):
+        IntegrationOptions(form="inline")
+    assert len({IntegrationOptions(form=f).key() for f in ("auto", "unrolled", "stepwise")}) == 3
+
+
+def test_lumped_fold_n2_stepwise_equals_unrolled():
+    m = lumped_drillstring.model(N=2)
+    folds = [continuation.locate_fold(m, "Omega2", integration=IntegrationOptions(form=f, tolerance=1e-9))
+             for f in ("unrolled", "stepwise")]
+    assert abs(folds[0].value - folds[1].value) < 1e-10
+    assert np.max(np.abs(folds[0].u - folds[1].u)) < 1e-9
+
+
+CHILD = r"""
+import json, resource, sys
+sys.path.insert(0, {root!r})
+from contin import IntegrationOptions, continuation
+from contin.models import lumped_drillstring
+m = lumped_drillstring.model(N={N})
+integ = IntegrationOptions(tolerance={tol!r}, resolution=99.0)
+f = continuation.locate_fold(m, "Omega2", integration=integ)
+stepwise = any(p.stepwise for k, p in continuation._PROBLEMS.items() if k[0] == m.fingerprint())
+print("RESULT " + json.dumps(dict(value=f.value, u=[float(x) for x in f.u], values=dict(m.values),
+      stepwise=stepwise, rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
+"""
+
+#: peak memory allowed to the N = 8 fold (the unrolled form needs well over 10 GB)
+BUDGET_MB = 1500
+
+
+def test_lumped_fold_n8_within_memory_against_scipy():
+    N, tol = 8, 1e-7
+    r = subprocess.run([sys.executable, "-c", CHILD.format(root=ROOT, N=N, tol=tol)],
+                       capture_output=True, text=True, env={**os.environ, "CONTIN_COMPILE": "off"},
+                       timeout=600)
+    lines = [ln[7:] for ln in r.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert lines, r.stderr[-2000:]
+    out = json.loads(lines[-1])
+    assert out["stepwise"] and out["rss_mb"] < BUDGET_MB
+    v = {**out["values"], "Omega2": out["value"]}
+    u = np.array(out["u"])
+    n = 2 * N
+    x_slip, T_slip, x_stick, T_stick = u[:n], u[n], u[n + 1: 2 * n + 1], u[2 * n + 1]
+    kw = dict(method="DOP853", rtol=1e-12, atol=1e-12)
+    slip = solve_ivp(chain_rhs(v, N, False), (0.0, T_slip), x_slip, **kw)
+    end = slip.y[:, -1]
+    scale = 1.0 + np.max(np.abs(end))
+    assert np.max(np.abs(end - x_stick)) / scale < 1e-6
+    accel = chain_rhs(v, N, False)(0.0, end)[n - 1]
+    typical = np.max(np.abs([chain_rhs(v, N, False)(0.0, y)[n - 1] for y in slip.y.T]))
+    assert abs(end[n - 1]) < 1e-6 and abs(accel) < 1e-4 * typical   # tangential arrival
+    assert np.min(slip.y[n - 1]) > -1e-6                            # no dip below w = 0
+    stick = solve_ivp(chain_rhs(v, N, True), (0.0, T_stick), x_stick, **kw)
+    assert np.max(np.abs(stick.y[:, -1] - x_slip)) / scale < 1e-6
+    # the fold moves down with N from the pendulum's closed form (N = 1: 5.2262888)
+    assert 4.0 < out["value"] < 5.226288804945475
