@@ -76,8 +76,22 @@ def plans():
     if not ps or not hasattr(ps[-1], "plan"):
         return None
     big = max(ps, key=lambda p: sum(getattr(x, "steps", 0) for x in p.plan))
-    ins = [f.n_instructions() for f in getattr(big, "_kernels", {{}}).values() if hasattr(f, "n_instructions")]
+    fns = [f for f in getattr(big, "_kernels", {{}}).values()]
+    ins = [f.n_instructions() for f in fns if f.is_a("SXFunction")]
     out["kernel_instructions"] = max(ins) if ins else None
+    out["kernel_form"] = ",".join(sorted({{"composed (MX)" if f.is_a("MXFunction") else
+                                          "call nodes (SX)" if f.find_functions() else "unrolled (SX)"
+                                          for f in fns}}))
+    kern = big._kernels.get(((m.index("Omega2"),), ()))
+    if kern is not None:
+        from contin.compiled import Evaluator
+        import numpy as np
+        ev, u0, p0 = Evaluator(kern), np.asarray(f.u if "f" in globals() else b.U[-1]), m.pvec(m.values)
+        ev(u0, p0)
+        t = time.perf_counter()
+        for _ in range(3):
+            ev(u0, p0)
+        out["kernel_ms"] = (time.perf_counter() - t) / 3 * 1e3
     return [str(x) for x in big.plan]
 try:
     out["build_model_s"], m = timed(lambda: lumped_drillstring.model(N=N, Omega2=start))
@@ -107,10 +121,16 @@ except Exception as e:
     emit()
 """
 
-#: integration variants: the engine's own choice, and explicit steps throughout (the stiffness
-#: switch moved out of reach: ``resolution`` near its upper limit)
-VARIANTS = {"default": {}, "explicit": {"resolution": 99.0}, "stepwise": {"form": "stepwise"},
-            "unrolled": {"form": "unrolled"}}
+#: integration variants: the engine's own choice, explicit steps throughout (the stiffness
+#: switch moved out of reach: ``resolution`` near its upper limit), and either flow form forced
+#: (``IntegrationOptions.form``: "stepwise" composes one step function over the steps,
+#: "unrolled" inlines every step; the engine's choice is per flow, by ``flow.UNROLL_LIMIT``)
+VARIANTS = {"default": {}, "explicit": {"resolution": 99.0},
+            "explicit-stepwise": {"resolution": 99.0, "form": "stepwise"},
+            "explicit-unrolled": {"resolution": 99.0, "form": "unrolled"}}
+#: the variants a full run measures (the forced forms on request: CONTIN_BENCH_SCALING_VARIANTS)
+RUN_VARIANTS = tuple(v for v in os.environ.get("CONTIN_BENCH_SCALING_VARIANTS", "explicit,default").split(",")
+                     if v in VARIANTS)
 POINTS = 12                           # points per measured branch (from Omega2 = 3)
 CHILD_TIMEOUT = 240.0                 # s per child (one N, one variant)
 CHILD_MEMORY_MB = float(os.environ.get("CONTIN_BENCH_CHILD_MB", 4096))   # address space per child
@@ -121,7 +141,7 @@ def elements(ctx: Context) -> dict[str, Any]:
     """Every (N, variant) in a fresh child process (CONTIN_COMPILE=off, its memory returned, a
     size the machine cannot do ends as a timeout instead of taking the bench down)."""
     sizes = ELEMENTS_QUICK if ctx.quick else ELEMENTS
-    variants = ["explicit"] if ctx.quick else list(VARIANTS)   # quick: the affordable one
+    variants = ["explicit"] if ctx.quick else list(RUN_VARIANTS)   # quick: the affordable one
     rows = []
     t_start = time.perf_counter()
     for variant in variants:
@@ -159,7 +179,8 @@ def elements(ctx: Context) -> dict[str, Any]:
     for variant in variants:
         ok = [r for r in rows if r["variant"] == variant and "ms_per_point" in r]
         fits[variant] = {key: fit_exponent([r["N"] for r in ok if key in r], [r[key] for r in ok if key in r])
-                         for key in ("ms_per_point", "fold_ms", "build_problem_s", "first_branch_s")}
+                         for key in ("ms_per_point", "fold_ms", "build_problem_s", "first_branch_s",
+                                     "kernel_ms", "rss_peak_mb")}
     return {"start": START, "max_step": ELEMENT_MAX_STEP, "points": POINTS, "CONTIN_COMPILE": "off",
             "rows": rows, "exponents": fits, "variants": variants}
 
@@ -184,8 +205,10 @@ def targets(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def kernel_size(x: dict[str, Any]) -> str:
-    n = x.get("kernel_instructions")
-    return f" (largest kernel {n:,} instructions)" if n else ""
+    n, form, ms = x.get("kernel_instructions"), x.get("kernel_form"), x.get("kernel_ms")
+    parts = ([f"largest SX kernel {n:,} instructions"] if n else []) + ([form] if form else []) + \
+        ([f"one kernel call {fmt_ms(ms)}"] if ms is not None else [])
+    return f" ({'; '.join(parts)})" if parts else ""
 
 
 def report(r: dict[str, Any]) -> list[str]:
@@ -229,7 +252,8 @@ def report(r: dict[str, Any]) -> list[str]:
         for variant, ex in el["exponents"].items():
             L.append(f"   {variant}: fit cost ~ N^a: per branch point a = {fmt_a(ex.get('ms_per_point'))}, per fold "
                      f"a = {fmt_a(ex.get('fold_ms'))}, problem build a = {fmt_a(ex.get('build_problem_s'))}, "
-                     f"first branch (kernels built) a = {fmt_a(ex.get('first_branch_s'))}; target a <= 2")
+                     f"first branch (kernels built) a = {fmt_a(ex.get('first_branch_s'))}, one kernel call "
+                     f"a = {fmt_a(ex.get('kernel_ms'))}, peak memory a = {fmt_a(ex.get('rss_peak_mb'))}; target a <= 2")
         for x in el["rows"]:
             if "profile_branch" in x:
                 L.append(f"   N={x['N']:<2} {x['variant']:<9} warm branch {fmt_t(x['profile_branch']['total_s']):>9} "

@@ -135,12 +135,12 @@ FORMS = (AUTO, UNROLLED, STEPWISE)
 #: instructions (:func:`unrolled_size`: steps x instructions of one step x (states + 2)) is
 #: built stepwise.  Measured (CasADi's virtual machine): the unrolled kernel of the lumped
 #: drill-string with N = 4 (8 states, 12 steps per segment, about 4,000 instructions per
-#: step, size 0.47 million per segment) holds 0.9 million instructions, takes 0.5 s and
-#: 0.1 GB to build and 2.1 ms per call; its stepwise twin takes 0.01 s to build and 11 ms
-#: per call.  Below the limit the unrolled form is the faster one; above it the build's
-#: memory (about 200 bytes per instruction) becomes the constraint.  The built-in models'
-#: segments (2 to 4 states, at most about 40 steps in their tests) stay unrolled; the
-#: pendulum's up to about 700 steps.
+#: step: size 0.47 million per segment) holds 0.9 million instructions and takes 0.5 s and
+#: 0.1 GB to build (about 200 bytes per instruction); with its planned 85 + 43 steps it
+#: would take 2.7 GB.  The composed stepwise kernel (``Problem.kernel``) costs about the
+#: same per call above the limit and far less to build; below it the unrolled one is
+#: faster (the pendulum's: 0.1 against 0.2 ms).  The built-in models' segments stay
+#: unrolled (the pendulum's up to about 140 steps).
 UNROLL_LIMIT = 400_000
 
 
@@ -218,18 +218,20 @@ def semi_implicit_step(f: Field, fx: Field, x: ca.SX, h: ca.SX, p: ca.SX,
     return _tableau(rows, sequence)
 
 
-def stepwise(form: str, steps: int, step: ca.Function) -> bool:
+def stepwise(form: str, steps: int, step: ca.Function, jacobian: bool = True) -> bool:
     """Whether a flow of ``steps`` calls of ``step`` is built stepwise (see
-    :class:`IntegrationOptions`, ``form``)."""
+    :class:`IntegrationOptions`, ``form``); ``jacobian``: whether the flow is differentiated
+    (a shooting segment) or only evaluated (dense samples)."""
     if form == AUTO:
-        return unrolled_size(steps, step) > UNROLL_LIMIT
+        return unrolled_size(steps, step, jacobian) > UNROLL_LIMIT
     return form == STEPWISE
 
 
-def unrolled_size(steps: int, step: ca.Function) -> int:
-    """Estimated instructions of the unrolled flow's Jacobian in its start state, time and
-    a free parameter: ``steps * instructions(step) * (states + 2)``."""
-    return steps * step.n_instructions() * (step.size1_in(0) + 2)
+def unrolled_size(steps: int, step: ca.Function, jacobian: bool = True) -> int:
+    """Estimated instructions of the unrolled flow (``steps * instructions(step)``) and,
+    for a differentiated one, of its Jacobian in its start state, time and a free parameter
+    (times ``states + 2``)."""
+    return steps * step.n_instructions() * ((step.size1_in(0) + 2) if jacobian else 1)
 
 
 @dataclasses.dataclass
@@ -304,13 +306,14 @@ def _step_function(f: Field, n: int, m: int, sequence: Sequence[int], scheme: st
 
 def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
                 sequence: Sequence[int], scheme: str = EXPLICIT,
-                form: str = UNROLLED) -> tuple[list[ca.SX], ca.SX]:
+                form: str = UNROLLED, jacobian: bool = True) -> tuple[list[ca.SX], ca.SX]:
     """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T`` and the
     summed error estimate of the steps.
 
     One step is built symbolically once, as a CasADi function, and called
     ``steps`` times: inlined (``form`` unrolled; the calls inline in C++, which keeps
-    building fast) or kept as call nodes (stepwise; see :class:`IntegrationOptions`).
+    building fast) or kept as call nodes (stepwise; see :class:`IntegrationOptions`);
+    within :func:`lifting`, the nodes are free symbols.
     """
     n, m = x0.shape[0], p.shape[0]
     if is_constant(f, n, m):
@@ -320,7 +323,7 @@ def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
     h = T / steps
     if _LIFTED is not None:
         return _lifted(step, steps, x0, h, p)
-    if stepwise(form, steps, step):
+    if stepwise(form, steps, step, jacobian):
         step = ca.Function(f"step_{scheme}", step.sx_in(), step.call(step.sx_in()),
                            {"never_inline": True})
     xs = [x0]
@@ -361,5 +364,5 @@ def dense_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions
     plan = plan or SegmentPlan(opts.steps)
     k = max(opts.dense_steps, 2 * plan.steps)
     if plan.scheme == STIFF:
-        return flow_points(f, x0, T, p, k, opts.stiff_sequence[:3], STIFF, opts.form)[0]
-    return flow_points(f, x0, T, p, k, opts.dense_sequence, EXPLICIT, opts.form)[0]
+        return flow_points(f, x0, T, p, k, opts.stiff_sequence[:3], STIFF, opts.form, False)[0]
+    return flow_points(f, x0, T, p, k, opts.dense_sequence, EXPLICIT, opts.form, False)[0]
