@@ -132,9 +132,9 @@ VARIANTS = {"default": {}, "explicit": {"resolution": 99.0},
 RUN_VARIANTS = tuple(v for v in os.environ.get("CONTIN_BENCH_SCALING_VARIANTS", "explicit,default").split(",")
                      if v in VARIANTS)
 POINTS = 12                           # points per measured branch (from Omega2 = 3)
-CHILD_TIMEOUT = 240.0                 # s per child (one N, one variant)
+CHILD_TIMEOUT = float(os.environ.get("CONTIN_BENCH_CHILD_S", 240.0))   # s per child (one N, one variant)
 CHILD_MEMORY_MB = float(os.environ.get("CONTIN_BENCH_CHILD_MB", 4096))   # address space per child
-BUDGET = 900.0                        # s for the whole section; later children are skipped
+BUDGET = float(os.environ.get("CONTIN_BENCH_SCALING_S", 900.0))   # s for the section; later children skipped
 
 
 def elements(ctx: Context) -> dict[str, Any]:

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from .. import compiled
-from ..flow import IntegrationOptions, LiftedFlow, SegmentPlan, differentiates_lifted, lifting
+from ..flow import IntegrationOptions, SegmentPlan, differentiates_lifted, lifting
 from ..model import HybridModel
 from .segments import Watch, interior_minimum, lower_bound_sx, touching
 
