@@ -9,6 +9,8 @@ lumped drill-string at a size the unrolled form cannot build.
   ``where`` surfaces) and the smooth drill-string's oscillation (a section cycle whose
   monitors differentiate the flow, served by the call-node kernel).
 * Size: the stepwise kernel's expression does not grow with the number of steps.
+* Compiled code: the call-node kernel through ``compiled.cached``; the composed kernel's
+  generated C code, compiled, against the virtual machine.
 * The lumped drill-string: N = 2, the fold located with both forms agrees to 1e-10; N = 8
   (16 states), located in a child process whose peak memory is checked, against a
   brute-force check written here with scipy (``solve_ivp`` of the chain's own right-hand
@@ -28,10 +30,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from contin import IntegrationOptions, OptionError, continuation
+from contin import IntegrationOptions, OptionError, compiled, continuation
 from contin.compiled import Evaluator
 from contin.flow import SegmentPlan
 from contin.models import belt, drillstring, drillstring_smooth, impact, lumped_drillstring
+from contin.problems.cycle import Cycle
 
 from test_lumped import chain_rhs
 
@@ -161,3 +164,51 @@ def test_lumped_fold_n8_within_memory_against_scipy():
     assert np.max(np.abs(stick.y[:, -1] - x_slip)) / scale < 1e-6
     # the fold moves down with N from the pendulum's closed form (N = 1: 5.2262888)
     assert 4.0 < out["value"] < 5.226288804945475
+
+
+needs_cc = pytest.mark.skipif(compiled._compiler() is None, reason="no C compiler")
+
+
+@needs_cc
+def test_call_node_kernel_compiles_through_the_cache(tmp_path, monkeypatch):
+    """The call-node (SX) kernel goes through ``compiled.cached`` as any SX kernel: compiled
+    (CONTIN_COMPILE=sync), loaded, and equal to the virtual machine's numbers."""
+    monkeypatch.setenv("CONTIN_CACHE_DIR", str(tmp_path))
+    m = drillstring_smooth.pendulum("physical", eps=0.5)
+    monkeypatch.setenv("CONTIN_COMPILE", "off")
+    vm = Cycle(m, "oscillation", STEPWISE).kernel((m.index("Omega2"),))
+    monkeypatch.setenv("CONTIN_COMPILE", "sync")
+    compiled._LOADED.clear()
+    lib = Cycle(m, "oscillation", STEPWISE).kernel((m.index("Omega2"),))
+    assert vm.is_a("SXFunction") and vm.find_functions() and lib is not vm
+    assert len(list(tmp_path.glob("*.so"))) == 1
+    prob = continuation.problem(m, "oscillation", STEPWISE)
+    u, p = prob.guess(m.values), m.pvec(m.values)
+    a, b = Evaluator(vm)(u, p), Evaluator(lib)(u, p)
+    assert np.all(np.isfinite(a)) and rel(b, a) < 1e-12
+
+
+@needs_cc
+def test_composed_kernel_generates_c(tmp_path):
+    """The composed (MX) kernel generates C code (what ``compiled.build`` does with a
+    function, once ``compiled.cached`` passes MX functions on: see docs/design.md) that
+    compiles and gives the virtual machine's numbers."""
+    m = drillstring.pendulum()
+    prob = continuation.problem(m, "stick-slip", STEPWISE)
+    k = prob.kernel((m.index("Omega2"),))
+    assert k.is_a("MXFunction")
+    fn = ca.Function("composed_kernel", k.mx_in(), k.call(k.mx_in()))
+    fn = ca.Function.deserialize(fn.serialize())
+    cg = ca.CodeGenerator("composed_kernel", {"with_header": False})
+    cg.add(fn)
+    cg.generate(str(tmp_path) + os.sep)
+    c_file = tmp_path / "composed_kernel.c"
+    flags = compiled.flags_for(c_file.stat().st_size)
+    assert flags is not None                          # small enough to compile
+    so = tmp_path / "composed_kernel.so"
+    subprocess.run([compiled._compiler(), "-O0", *compiled.CFLAGS, str(c_file), "-o", str(so), "-lm"],
+                   check=True, timeout=120)
+    lib = ca.external("composed_kernel", str(so))
+    u, p = prob.guess(m.values), m.pvec(m.values)
+    a, b = Evaluator(k)(u, p), Evaluator(lib)(u, p)
+    assert rel(b, a) < 1e-12
