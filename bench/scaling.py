@@ -10,7 +10,12 @@ the model.
   ``a <= 2`` (no faster than the state dimension squared).  Every N runs with
   ``CONTIN_COMPILE=off`` (CasADi's virtual machine for all, so the sizes compare alike and
   no background compilation runs during the timings), and each is profiled (cProfile):
-  kernel evaluations, linear algebra, guess simulation, Python.
+  kernel evaluations (the fused Newton corrector's CasADi call included), linear algebra,
+  guess simulation, Python.  Variants (``CONTIN_BENCH_SCALING_VARIANTS``, default
+  ``explicit,default``): explicit steps throughout, the engine's own choice, and either flow
+  form forced (``explicit-stepwise``, ``explicit-unrolled``); each row names the kernel's
+  form (unrolled SX, call-node SX, composed MX) and times one kernel call at the last point.
+  ``CONTIN_BENCH_CHILD_S`` and ``CONTIN_BENCH_SCALING_S`` bound a child and the section.
 """
 from __future__ import annotations
 
@@ -105,7 +110,16 @@ try:
     out["newton_per_point"] = float(sum(b.newton_iterations)) / len(b)
     out["plan"] = plans()
     emit()
-    out["profile_branch"] = split(call)
+    prof = split(call)
+    # the fused Newton corrector (contin.system, one CasADi call running the kernel several
+    # times) counts as Python in bench.profile's categories: move its own time to the kernel
+    fused = sum(t["tottime_s"] for t in prof["top"] if "system.py" in t["function"] and "__call__" in t["function"])
+    sec = prof["seconds"]
+    sec["Python (contin and the interpreter)"] -= fused
+    sec["kernel evaluations (CasADi)"] += fused
+    prof["share"] = {{k: v / prof["total_s"] for k, v in sec.items()}} if prof["total_s"] else prof["share"]
+    prof["fused_corrector_s"] = fused
+    out["profile_branch"] = prof
     emit()
     fcall = lambda: continuation.locate_fold(m, "Omega2", integration=integ)
     out["first_fold_s"], f = timed(fcall)
