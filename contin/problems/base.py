@@ -207,7 +207,10 @@ class Problem:
         ``kernel(u, p)`` returns one column ``[G; vec(G_y); M; vec(M_y)]``
         (column-major), with ``y = [u, p[free]]``, ``G = [F; M[pinned]]`` and
         ``M`` the other monitors: one call, one conversion per Newton step.
-        Derivatives are taken only in the directions that are solved for.
+        Derivatives are taken only in the directions that are solved for.  A problem
+        with stepwise flows (``IntegrationOptions.form``) gets the same outputs from a
+        composed ``MX`` function (:meth:`_composed_kernel`); the others an ``SX``
+        function, compiled through :func:`contin.compiled.cached`.
         """
         key = (tuple(free), tuple(pinned))
         if key not in self._kernels:
