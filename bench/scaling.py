@@ -33,7 +33,7 @@ from bench.profile import split_text
 
 NAME = "scaling"
 SCALING_STEP = 0.002                 # max_step of the long branch (stick-slip in Omega2 from 3)
-ELEMENTS = (1, 2, 4, 8, 16)
+ELEMENTS = tuple(int(n) for n in os.environ.get("CONTIN_BENCH_SCALING_N", "1,2,4,8,16").split(","))
 ELEMENTS_QUICK = (1, 2)
 START = 3.0                          # Omega2 where every N's branch and fold search start
 ELEMENT_MAX_STEP = 0.04              # as the pendulum's branch row
