@@ -235,8 +235,10 @@ class Problem:
         """The problem's expressions built once more with every flow lifted
         (:func:`contin.flow.lifting`): ``(u, flows, F, M, extra)``."""
         twin = object.__new__(type(self))
-        twin.__dict__.update(model=self._built, _built=self._built, obj_name=self.obj_name,
-                             opts=self.opts, unknown_names=[], monitors=[], segment_modes=[],
+        # the instance's state (copies: _build may append to lists), its build outputs reset
+        twin.__dict__.update({k: (list(v) if isinstance(v, list) else dict(v) if isinstance(v, dict)
+                                  else v) for k, v in self.__dict__.items()})
+        twin.__dict__.update(model=self._built, unknown_names=[], monitors=[], segment_modes=[],
                              segment_labels=[], segment_time_index=[], _plan=self.plan,
                              watch_exprs=[])
         with lifting(marked) as flows:
