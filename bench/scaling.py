@@ -10,7 +10,12 @@ the model.
   ``a <= 2`` (no faster than the state dimension squared).  Every N runs with
   ``CONTIN_COMPILE=off`` (CasADi's virtual machine for all, so the sizes compare alike and
   no background compilation runs during the timings), and each is profiled (cProfile):
-  kernel evaluations, linear algebra, guess simulation, Python.
+  kernel evaluations (the fused Newton corrector's CasADi call included), linear algebra,
+  guess simulation, Python.  Variants (``CONTIN_BENCH_SCALING_VARIANTS``, default
+  ``explicit,default``): explicit steps throughout, the engine's own choice, and either flow
+  form forced (``explicit-stepwise``, ``explicit-unrolled``); each row names the kernel's
+  form (unrolled SX, call-node SX, composed MX) and times one kernel call at the last point.
+  ``CONTIN_BENCH_CHILD_S`` and ``CONTIN_BENCH_SCALING_S`` bound a child and the section.
 """
 from __future__ import annotations
 
@@ -28,7 +33,7 @@ from bench.profile import split_text
 
 NAME = "scaling"
 SCALING_STEP = 0.002                 # max_step of the long branch (stick-slip in Omega2 from 3)
-ELEMENTS = (1, 2, 4, 8, 16)
+ELEMENTS = tuple(int(n) for n in os.environ.get("CONTIN_BENCH_SCALING_N", "1,2,4,8,16").split(","))
 ELEMENTS_QUICK = (1, 2)
 START = 3.0                          # Omega2 where every N's branch and fold search start
 ELEMENT_MAX_STEP = 0.04              # as the pendulum's branch row
@@ -76,8 +81,22 @@ def plans():
     if not ps or not hasattr(ps[-1], "plan"):
         return None
     big = max(ps, key=lambda p: sum(getattr(x, "steps", 0) for x in p.plan))
-    ins = [f.n_instructions() for f in getattr(big, "_kernels", {{}}).values() if hasattr(f, "n_instructions")]
+    fns = [f for f in getattr(big, "_kernels", {{}}).values()]
+    ins = [f.n_instructions() for f in fns if f.is_a("SXFunction")]
     out["kernel_instructions"] = max(ins) if ins else None
+    out["kernel_form"] = ",".join(sorted({{"composed (MX)" if f.is_a("MXFunction") else
+                                          "call nodes (SX)" if f.find_functions() else "unrolled (SX)"
+                                          for f in fns}}))
+    kern = big._kernels.get(((m.index("Omega2"),), ()))
+    if kern is not None:
+        from contin.compiled import Evaluator
+        import numpy as np
+        ev, u0, p0 = Evaluator(kern), np.asarray(f.u if "f" in globals() else b.U[-1]), m.pvec(m.values)
+        ev(u0, p0)
+        t = time.perf_counter()
+        for _ in range(3):
+            ev(u0, p0)
+        out["kernel_ms"] = (time.perf_counter() - t) / 3 * 1e3
     return [str(x) for x in big.plan]
 try:
     out["build_model_s"], m = timed(lambda: lumped_drillstring.model(N=N, Omega2=start))
@@ -91,7 +110,16 @@ try:
     out["newton_per_point"] = float(sum(b.newton_iterations)) / len(b)
     out["plan"] = plans()
     emit()
-    out["profile_branch"] = split(call)
+    prof = split(call)
+    # the fused Newton corrector (contin.system, one CasADi call running the kernel several
+    # times) counts as Python in bench.profile's categories: move its own time to the kernel
+    fused = sum(t["tottime_s"] for t in prof["top"] if "system.py" in t["function"] and "__call__" in t["function"])
+    sec = prof["seconds"]
+    sec["Python (contin and the interpreter)"] -= fused
+    sec["kernel evaluations (CasADi)"] += fused
+    prof["share"] = {{k: v / prof["total_s"] for k, v in sec.items()}} if prof["total_s"] else prof["share"]
+    prof["fused_corrector_s"] = fused
+    out["profile_branch"] = prof
     emit()
     fcall = lambda: continuation.locate_fold(m, "Omega2", integration=integ)
     out["first_fold_s"], f = timed(fcall)
@@ -107,20 +135,27 @@ except Exception as e:
     emit()
 """
 
-#: integration variants: the engine's own choice, and explicit steps throughout (the stiffness
-#: switch moved out of reach: ``resolution`` near its upper limit)
-VARIANTS = {"default": {}, "explicit": {"resolution": 99.0}}
+#: integration variants: the engine's own choice, explicit steps throughout (the stiffness
+#: switch moved out of reach: ``resolution`` near its upper limit), and either flow form forced
+#: (``IntegrationOptions.form``: "stepwise" composes one step function over the steps,
+#: "unrolled" inlines every step; the engine's choice is per flow, by ``flow.UNROLL_LIMIT``)
+VARIANTS = {"default": {}, "explicit": {"resolution": 99.0},
+            "explicit-stepwise": {"resolution": 99.0, "form": "stepwise"},
+            "explicit-unrolled": {"resolution": 99.0, "form": "unrolled"}}
+#: the variants a full run measures (the forced forms on request: CONTIN_BENCH_SCALING_VARIANTS)
+RUN_VARIANTS = tuple(v for v in os.environ.get("CONTIN_BENCH_SCALING_VARIANTS", "explicit,default").split(",")
+                     if v in VARIANTS)
 POINTS = 12                           # points per measured branch (from Omega2 = 3)
-CHILD_TIMEOUT = 240.0                 # s per child (one N, one variant)
+CHILD_TIMEOUT = float(os.environ.get("CONTIN_BENCH_CHILD_S", 240.0))   # s per child (one N, one variant)
 CHILD_MEMORY_MB = float(os.environ.get("CONTIN_BENCH_CHILD_MB", 4096))   # address space per child
-BUDGET = 900.0                        # s for the whole section; later children are skipped
+BUDGET = float(os.environ.get("CONTIN_BENCH_SCALING_S", 900.0))   # s for the section; later children skipped
 
 
 def elements(ctx: Context) -> dict[str, Any]:
     """Every (N, variant) in a fresh child process (CONTIN_COMPILE=off, its memory returned, a
     size the machine cannot do ends as a timeout instead of taking the bench down)."""
     sizes = ELEMENTS_QUICK if ctx.quick else ELEMENTS
-    variants = ["explicit"] if ctx.quick else list(VARIANTS)   # quick: the affordable one
+    variants = ["explicit"] if ctx.quick else list(RUN_VARIANTS)   # quick: the affordable one
     rows = []
     t_start = time.perf_counter()
     for variant in variants:
@@ -158,7 +193,8 @@ def elements(ctx: Context) -> dict[str, Any]:
     for variant in variants:
         ok = [r for r in rows if r["variant"] == variant and "ms_per_point" in r]
         fits[variant] = {key: fit_exponent([r["N"] for r in ok if key in r], [r[key] for r in ok if key in r])
-                         for key in ("ms_per_point", "fold_ms", "build_problem_s", "first_branch_s")}
+                         for key in ("ms_per_point", "fold_ms", "build_problem_s", "first_branch_s",
+                                     "kernel_ms", "rss_peak_mb")}
     return {"start": START, "max_step": ELEMENT_MAX_STEP, "points": POINTS, "CONTIN_COMPILE": "off",
             "rows": rows, "exponents": fits, "variants": variants}
 
@@ -183,8 +219,10 @@ def targets(r: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def kernel_size(x: dict[str, Any]) -> str:
-    n = x.get("kernel_instructions")
-    return f" (largest kernel {n:,} instructions)" if n else ""
+    n, form, ms = x.get("kernel_instructions"), x.get("kernel_form"), x.get("kernel_ms")
+    parts = ([f"largest SX kernel {n:,} instructions"] if n else []) + ([form] if form else []) + \
+        ([f"one kernel call {fmt_ms(ms)}"] if ms is not None else [])
+    return f" ({'; '.join(parts)})" if parts else ""
 
 
 def report(r: dict[str, Any]) -> list[str]:
@@ -228,7 +266,8 @@ def report(r: dict[str, Any]) -> list[str]:
         for variant, ex in el["exponents"].items():
             L.append(f"   {variant}: fit cost ~ N^a: per branch point a = {fmt_a(ex.get('ms_per_point'))}, per fold "
                      f"a = {fmt_a(ex.get('fold_ms'))}, problem build a = {fmt_a(ex.get('build_problem_s'))}, "
-                     f"first branch (kernels built) a = {fmt_a(ex.get('first_branch_s'))}; target a <= 2")
+                     f"first branch (kernels built) a = {fmt_a(ex.get('first_branch_s'))}, one kernel call "
+                     f"a = {fmt_a(ex.get('kernel_ms'))}, peak memory a = {fmt_a(ex.get('rss_peak_mb'))}; target a <= 2")
         for x in el["rows"]:
             if "profile_branch" in x:
                 L.append(f"   N={x['N']:<2} {x['variant']:<9} warm branch {fmt_t(x['profile_branch']['total_s']):>9} "

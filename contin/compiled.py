@@ -63,6 +63,8 @@ import numpy as np
 
 _SOURCE_HASH: str | None = None
 _LOADED: dict[str, ca.Function] = {}
+#: MX functions (the composed kernels of stepwise flows) are cached and compiled too
+CACHES_MX = True
 _WARNED: set[str] = set()
 _DISCARDED: list[str] = []                # entries discarded by this process
 _SPAWNED: list[subprocess.Popen] = []     # background workers this process started
@@ -288,7 +290,8 @@ def cached(fn: ca.Function | Callable[[], ca.Function], *key_parts: str,
         return fn
     try:
         d.mkdir(parents=True, exist_ok=True)
-        serialised = lambda: ca.Function(key, fn.sx_in(), fn.call(fn.sx_in())).serialize().encode()
+        ins = fn.mx_in() if fn.is_a("MXFunction") else fn.sx_in()    # composed kernels are MX
+        serialised = lambda: ca.Function(key, ins, fn.call(ins)).serialize().encode()
         if m == "background" and (any(p.poll() is None for p in _SPAWNED)
                                   or slot_holder(d) is not None):
             # one compiler at a time: queued for the running worker (or the next one), so

@@ -15,8 +15,9 @@ of order 12) integrates a 5 s slip arc of the drill-string pendulum to about
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from typing import Callable, Sequence
+from typing import Callable, Iterator, Sequence
 
 import casadi as ca
 
@@ -59,6 +60,16 @@ class IntegrationOptions:
         Largest ``(T/steps) * max(-Re lambda(f_x))`` (step length times the fastest decay rate of the
         vector field's Jacobian) for which the explicit scheme is used (default 2.0);
         beyond it a segment counts as stiff.
+    form : {"auto", "unrolled", "stepwise"}
+        How a segment's macro steps enter the problem's expressions (default ``"auto"``).
+        ``"unrolled"``: every step inlined, one flat ``SX`` expression (fastest to evaluate,
+        but its size, and the memory and time to build it and its Jacobian, grow with steps x
+        the size of one step).  ``"stepwise"``: one CasADi function for one macro step, called
+        once per step (``SX`` call nodes, ``never_inline``): the expression holds one step
+        plus ``steps`` calls, and its Jacobians come from CasADi's AD of the calls (about 3 to
+        5 times the unrolled form's evaluation cost, same numbers).  ``"auto"``: stepwise
+        where the unrolled Jacobian's estimated size (:func:`unrolled_size`) exceeds
+        :data:`UNROLL_LIMIT`, else unrolled; decided per flow (segment, dense samples).
     """
 
     steps: int = 12
@@ -69,8 +80,12 @@ class IntegrationOptions:
     max_steps: int = 768
     tolerance: float = 1e-11
     stiff_sequence: tuple[int, ...] = (2, 6, 10, 14, 22)
+    form: str = "auto"
 
     def __post_init__(self) -> None:
+        if not isinstance(self.form, str) or self.form not in FORMS:
+            raise OptionError(f"integration option form must be one of {', '.join(FORMS)}, "
+                              f"got {self.form!r}")
         if isinstance(self.resolution, bool) or not (isinstance(self.resolution, (int, float))
                                                      and 0 < self.resolution < 100):
             raise OptionError(f"integration option resolution must lie in (0, 100), "
@@ -114,6 +129,19 @@ class IntegrationOptions:
 
 
 EXPLICIT, STIFF = "explicit", "stiff"
+AUTO, UNROLLED, STEPWISE = "auto", "unrolled", "stepwise"
+FORMS = (AUTO, UNROLLED, STEPWISE)
+#: ``form="auto"``: a flow whose unrolled Jacobian would hold more than this many
+#: instructions (:func:`unrolled_size`: steps x instructions of one step x (states + 2)) is
+#: built stepwise.  Measured (CasADi's virtual machine): the unrolled kernel of the lumped
+#: drill-string with N = 4 (8 states, 12 steps per segment, about 4,000 instructions per
+#: step: size 0.47 million per segment) holds 0.9 million instructions and takes 0.5 s and
+#: 0.1 GB to build (about 200 bytes per instruction); with its planned 85 + 43 steps it
+#: would take 2.7 GB.  The composed stepwise kernel (``Problem.kernel``) costs about the
+#: same per call above the limit and far less to build; below it the unrolled one is
+#: faster (the pendulum's: 0.1 against 0.2 ms).  The built-in models' segments stay
+#: unrolled (the pendulum's up to about 140 steps).
+UNROLL_LIMIT = 400_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,7 +200,14 @@ def semi_implicit_step(f: Field, fx: Field, x: ca.SX, h: ca.SX, p: ca.SX,
     for n in sequence:
         hn = h / n
         A = I - hn * J
-        solve = lambda b, A=A: ca.solve(A, b)
+        if n_x > 2:
+            # factored once per substep length (QR, as ca.solve does) for the n + 1 solves:
+            # about five times fewer instructions than a factorisation each at 8 to 32
+            # states (for two states a solve each is as cheap and kept as it was)
+            Q, R = ca.qr(A)
+            solve = lambda b, Q=Q, R=R: ca.solve(R, ca.mtimes(Q.T, b))
+        else:
+            solve = lambda b, A=A: ca.solve(A, b)
         d = solve(hn * f(x, p))
         y = x + d
         for _ in range(1, n):
@@ -181,6 +216,82 @@ def semi_implicit_step(f: Field, fx: Field, x: ca.SX, h: ca.SX, p: ca.SX,
         d = solve(hn * f(y, p) - d)
         rows.append([y + d])
     return _tableau(rows, sequence)
+
+
+def stepwise(form: str, steps: int, step: ca.Function, jacobian: bool = True) -> bool:
+    """Whether a flow of ``steps`` calls of ``step`` is built stepwise (see
+    :class:`IntegrationOptions`, ``form``); ``jacobian``: whether the flow is differentiated
+    (a shooting segment) or only evaluated (dense samples)."""
+    if form == AUTO:
+        return unrolled_size(steps, step, jacobian) > UNROLL_LIMIT
+    return form == STEPWISE
+
+
+def unrolled_size(steps: int, step: ca.Function, jacobian: bool = True) -> int:
+    """Estimated instructions of the unrolled flow (``steps * instructions(step)``) and,
+    for a differentiated one, of its Jacobian in its start state, time and a free parameter
+    (times ``states + 2``)."""
+    return steps * step.n_instructions() * ((step.size1_in(0) + 2) if jacobian else 1)
+
+
+@dataclasses.dataclass
+class LiftedFlow:
+    """A flow built as free symbols (see :func:`lifting`): its nodes ``Z`` (states x steps)
+    and step errors ``E`` (1 x steps) stand for ``steps`` calls of ``step`` from ``x0``
+    with step ``h`` and parameters ``p`` (expressions of the problem's symbols)."""
+
+    step: ca.Function
+    steps: int
+    x0: ca.SX
+    h: ca.SX
+    p: ca.SX
+    Z: ca.SX
+    E: ca.SX
+
+
+_LIFTED: list[LiftedFlow] | None = None
+_MARKED = True
+
+
+@contextlib.contextmanager
+def lifting(marked: bool = True) -> Iterator[list[LiftedFlow]]:
+    """While active, every (non-constant) flow is built *lifted*: its nodes are fresh
+    symbols, recorded in the yielded list, so that a problem's expressions become functions
+    of its unknowns and those symbols (``Problem.kernel`` then composes the flows over the
+    steps with ``mapaccum``).  The symbols pass through one ``never_inline`` call of a
+    function whose derivative in ``(x0, h, p)`` is zero: a derivative of a lifted flow
+    (which would be wrong) shows in the expression as a call of that function's derivative
+    (:func:`differentiates_lifted`), and the caller falls back to the direct form.  With
+    ``marked`` false the nodes are the bare symbols (for a build already checked so)."""
+    global _LIFTED, _MARKED
+    saved, _LIFTED, _MARKED = (_LIFTED, _MARKED), [], marked
+    try:
+        yield _LIFTED
+    finally:
+        _LIFTED, _MARKED = saved
+
+
+LIFT = "lifted_flow"
+
+
+def differentiates_lifted(fn: ca.Function) -> bool:
+    """Whether ``fn`` calls a derivative of a lifted flow's marker (see :func:`lifting`)."""
+    return any(LIFT in g.name() and g.name() != LIFT for g in fn.find_functions())
+
+
+def _lifted(step: ca.Function, steps: int, x0: ca.SX, h: ca.SX, p: ca.SX) -> tuple[list[ca.SX], ca.SX]:
+    n, m = x0.shape[0], p.shape[0]
+    Z, E = ca.SX.sym("z", n, steps), ca.SX.sym("e", 1, steps)
+    _LIFTED.append(LiftedFlow(step, steps, x0, h, p, Z, E))
+    if not _MARKED:
+        return [x0] + [Z[:, j] for j in range(steps)], ca.sum2(E)
+    xs, hs, ps, zs, es, c = (ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m),
+                             ca.SX.sym("z", n, steps), ca.SX.sym("e", 1, steps), ca.SX.sym("c"))
+    # value Z, E (c = 0); structurally dependent on (x0, h, p), so a derivative shows
+    dep = c * (ca.sum1(xs) + hs + ca.sum1(ps))
+    mark = ca.Function(LIFT, [xs, hs, ps, zs, es, c], [zs + dep, es + dep], {"never_inline": True})
+    Zl, El = mark(x0, h, p, Z, E, 0)
+    return [x0] + [Zl[:, j] for j in range(steps)], ca.sum2(El)
 
 
 def _step_function(f: Field, n: int, m: int, sequence: Sequence[int], scheme: str) -> ca.Function:
@@ -194,12 +305,15 @@ def _step_function(f: Field, n: int, m: int, sequence: Sequence[int], scheme: st
 
 
 def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
-                sequence: Sequence[int], scheme: str = EXPLICIT) -> tuple[list[ca.SX], ca.SX]:
+                sequence: Sequence[int], scheme: str = EXPLICIT,
+                form: str = UNROLLED, jacobian: bool = True) -> tuple[list[ca.SX], ca.SX]:
     """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T`` and the
     summed error estimate of the steps.
 
     One step is built symbolically once, as a CasADi function, and called
-    ``steps`` times (the calls inline in C++, which keeps building fast).
+    ``steps`` times: inlined (``form`` unrolled; the calls inline in C++, which keeps
+    building fast) or kept as call nodes (stepwise; see :class:`IntegrationOptions`);
+    within :func:`lifting`, the nodes are free symbols.
     """
     n, m = x0.shape[0], p.shape[0]
     if is_constant(f, n, m):
@@ -207,6 +321,11 @@ def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
         return [x0 + (T * j / steps) * v for j in range(steps + 1)], ca.SX(0)
     step = _step_function(f, n, m, sequence, scheme)
     h = T / steps
+    if _LIFTED is not None:
+        return _lifted(step, steps, x0, h, p)
+    if stepwise(form, steps, step, jacobian):
+        step = ca.Function(f"step_{scheme}", step.sx_in(), step.call(step.sx_in()),
+                           {"never_inline": True})
     xs = [x0]
     err = ca.SX(0)
     for _ in range(steps):
@@ -226,7 +345,7 @@ def segment_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptio
                  plan: SegmentPlan) -> tuple[list[ca.SX], ca.SX]:
     """Macro-step states ``[x0, ..., x(T)]`` of one segment and its error estimate."""
     seq = opts.stiff_sequence if plan.scheme == STIFF else opts.sequence
-    return flow_points(f, x0, T, p, plan.steps, seq, plan.scheme)
+    return flow_points(f, x0, T, p, plan.steps, seq, plan.scheme, opts.form)
 
 
 def flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
@@ -245,5 +364,5 @@ def dense_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions
     plan = plan or SegmentPlan(opts.steps)
     k = max(opts.dense_steps, 2 * plan.steps)
     if plan.scheme == STIFF:
-        return flow_points(f, x0, T, p, k, opts.stiff_sequence[:3], STIFF)[0]
-    return flow_points(f, x0, T, p, k, opts.dense_sequence)[0]
+        return flow_points(f, x0, T, p, k, opts.stiff_sequence[:3], STIFF, opts.form, False)[0]
+    return flow_points(f, x0, T, p, k, opts.dense_sequence, EXPLICIT, opts.form, False)[0]
