@@ -46,6 +46,16 @@ def rel(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b) / (1.0 + np.abs(b)), initial=0.0))
 
 
+def _impact_plain():
+    """The impact oscillator with its one-impact orbit declared without multiplier monitors
+    (the shipped object tests them: its kernel is the call-node fallback, see below)."""
+    from contin import CycleObject
+    m = impact.model()
+    m.add_object(CycleObject("one-impact-plain", segments=[("free", "impact"), ("free", "phase")],
+                             guess=impact.one_impact_start, detect=False))
+    return m
+
+
 def both(model, obj, free, pinned=(), plan=None, composed=True):
     """Kernel outputs and point data of the unrolled and the stepwise problem at the
     object's initial guess (perturbed off the orbit, so that no residual is zero)."""
@@ -69,7 +79,7 @@ def both(model, obj, free, pinned=(), plan=None, composed=True):
     (drillstring.pendulum(), "stick-slip", ["Omega2"], ()),
     (drillstring.pendulum(), "stick-slip", ["Omega2", "k2"], (0,)),
     (drillstring.pendulum(), "unstable", ["Omega2"], ()),
-    (impact.model(), "one-impact", ["A"], ()),
+    (_impact_plain(), "one-impact-plain", ["A"], ()),
     (belt.model(), "stick-slip", ["v"], ()),
 ])
 def test_stepwise_kernel_equals_unrolled(model, obj, free, pinned):
@@ -90,6 +100,16 @@ def test_section_cycle_with_monodromy_monitors_uses_the_call_node_kernel():
     m = drillstring_smooth.pendulum("physical", eps=0.5)
     prob, ya, yb, pa, pb = both(m, "oscillation", ["Omega2"], composed=False)
     assert any(mon.kind == "smooth" for mon in prob.monitors)      # multiplier monitors
+    assert rel(yb, ya) < 1e-12
+    for x, y in zip(pb, pa):
+        assert rel(x, y) < 1e-12
+
+
+def test_hybrid_cycle_with_multiplier_monitors_uses_the_call_node_kernel():
+    """The shipped one-impact orbit tests its multipliers (saltation matrices included):
+    the call-node kernel, with the unrolled numbers."""
+    prob, ya, yb, pa, pb = both(impact.model(), "one-impact", ["A"], composed=False)
+    assert any(mon.kind == "smooth" for mon in prob.monitors)
     assert rel(yb, ya) < 1e-12
     for x, y in zip(pb, pa):
         assert rel(x, y) < 1e-12
