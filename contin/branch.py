@@ -729,7 +729,14 @@ def _json(path: Path, text: str) -> Any:
                               f"nested too deeply)") from None
     except json.JSONDecodeError as e:
         raise FileFormatError(f"branch file {path} is not valid JSON ({e.msg} at line {e.lineno}"
-                              f"{', the file may be truncated' if e.pos >= len(text.rstrip()) else ''})") from None
+                              f"{', the file may be truncated' if _cut(text, e) else ''})") from None
+
+
+def _cut(text: str, e: json.JSONDecodeError) -> bool:
+    """Whether a JSON error looks like a cut-off file (a branch file ends with its closing
+    brace)."""
+    end = text.rstrip()
+    return e.pos >= len(end) or not end.endswith(("}", "]"))
 
 
 class _naming:

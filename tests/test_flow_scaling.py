@@ -144,6 +144,20 @@ def test_lumped_fold_n2_stepwise_equals_unrolled():
 CHILD = r"""
 import json, resource, sys
 sys.path.insert(0, {root!r})
+
+
+def peak_mb():
+    # this process's own peak (ru_maxrss survives exec: a child of a large pytest process
+    # would report its parent's peak)
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 from contin import IntegrationOptions, continuation
 from contin.models import lumped_drillstring
 m = lumped_drillstring.model(N={N})
@@ -151,7 +165,7 @@ integ = IntegrationOptions(tolerance={tol!r}, resolution=99.0)
 f = continuation.locate_fold(m, "Omega2", integration=integ)
 stepwise = any(p.stepwise for k, p in continuation._PROBLEMS.items() if k[0] == m.fingerprint())
 print("RESULT " + json.dumps(dict(value=f.value, u=[float(x) for x in f.u], values=dict(m.values),
-      stepwise=stepwise, rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
+      stepwise=stepwise, rss_mb=peak_mb())))
 """
 
 #: peak memory allowed to the N = 8 fold (the unrolled form needs well over 10 GB)
