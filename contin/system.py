@@ -178,7 +178,7 @@ class System:
         J = ca.reshape(out[n: n + n * d], n, d)
         A = ca.vertcat(J, (t / s).T)
         r = ca.vertcat(out[:n], ca.dot(t, (z - y_pred) / s))
-        dz = -ca.solve(A, r, "lapacklu")
+        dz = -ca.solve(A, r, "qr")
         return ca.Function("newton_iteration", [z, y_pred, t, s, p],
                            [ca.vertcat(z + dz, ca.mmax(ca.fabs(dz / s)), out)])
 
@@ -215,7 +215,7 @@ class System:
         J = ca.reshape(out[n: n + n * d], n, d)
         # the unit null vector of J (scaled), the last row fixing its component along t
         A = ca.vertcat(J * ca.repmat(s.T, n, 1), t.T)
-        tn = ca.solve(A, ca.vertcat(ca.DM.zeros(n), 1.0), "lapacklu")
+        tn = ca.solve(A, ca.vertcat(ca.DM.zeros(n), 1.0), "qr")
         tn = tn / ca.norm_2(tn)
         turn = ca.acos(ca.fmax(-1.0, ca.fmin(1.0, ca.dot(tn, t))))
         moved = ca.norm_2((z - y_pred) / s)
