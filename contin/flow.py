@@ -120,7 +120,11 @@ class IntegrationOptions:
 
     def key(self) -> str:
         """Identity of the options: every field (a cached problem is reused only for equal keys)."""
-        return repr(dataclasses.astuple(self))
+        k = self.__dict__.get("_key")
+        if k is None:           # frozen: computed once (looked up at every problem request)
+            k = repr(tuple(getattr(self, f.name) for f in dataclasses.fields(self)))
+            object.__setattr__(self, "_key", k)
+        return k
 
     @property
     def order(self) -> int:
