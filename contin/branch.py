@@ -944,19 +944,24 @@ def check_solution(branch: Branch, i: int, prob) -> None:
     order = [branch.parameter_names.index(n) for n in model.parameters]
     free = tuple(model.index(f) for f in branch.free[:1])
     u, p = branch.U[i], branch.P[i][order]
+    from .system import newton_defect
+    n = prob.n
     try:
-        r = Evaluator(prob.kernel(free))(u, p)[:prob.n]
+        out = Evaluator(prob.kernel(free))(u, p)
     except (RuntimeError, ValueError) as e:
         raise FileFormatError(f"point {i} of the branch cannot be evaluated with model "
                               f"{model.name}: {e}") from None
-    size = float(np.max(np.abs(u), initial=0.0))
-    err = float(np.max(np.abs(r), initial=0.0)) if np.all(np.isfinite(r)) else math.inf
-    if not err <= RESIDUAL_TOL * (1.0 + size):
+    d = n + len(free)
+    r, J = out[:n], out[n:n + n * d].reshape((n, d), order="F")
+    # the Newton update that would correct the point (its residual alone is amplified by
+    # ill-conditioning, e.g. on a long arc near a saddle)
+    err = newton_defect(r, J, np.concatenate([u, p[list(free)]]), n)
+    if not err <= RESIDUAL_TOL:
         raise FileFormatError(
             f"point {i} of the branch is not a solution of {branch.object} for model "
-            f"{model.name} ({model.variant or 'default'}): residual {err:.3g} (at most "
-            f"{RESIDUAL_TOL * (1.0 + size):.3g}); the file was edited or belongs to another "
-            f"version of the model")
+            f"{model.name} ({model.variant or 'default'}): its residual needs a correction of "
+            f"{err:.3g} (relative; at most {RESIDUAL_TOL:g}); the file was edited or belongs to "
+            f"another version of the model")
 
 
 _BUILTIN_NAMES: dict[str, str] | None = None

@@ -212,6 +212,7 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
     """Trace from ``y0``; where a segment's error estimate exceeds the tolerance, rebuild
     the problem with the segments re-planned and go on from that point."""
     tr = pal.trace(system, y0, direction, limits, opts)
+    coarse = 0          # points traced with a coarser plan than the last
     for _ in range(4 * REFINEMENTS):
         if tr.stop_kind != "accuracy":
             break
@@ -246,8 +247,37 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
                  [dataclasses.replace(e, index=e.index + n) for e in rest.events]
         tr = pal.Trace(tr.Y[:n] + rest.Y, tr.newton_iterations[:n] + rest.newton_iterations,
                        events, rest.stop_reason, rest.tangent, rest.stop_kind, rest.refine_at)
+        coarse = max(coarse, n)
         system = new
+    if coarse:
+        tr = _consistent(system, tr, coarse)
     return system, tr
+
+
+#: Largest distance (relative Newton update, :meth:`System.defect`) of a point from a solution
+#: under the branch's final integration plan: the bound its branch file is checked against
+#: when loaded (branch.RESIDUAL_TOL).
+CONSISTENT = 1e-6
+
+
+def _consistent(system: System, tr: pal.Trace, coarse: int) -> pal.Trace:
+    """The trace up to the first of its first ``coarse`` points (traced with a coarser
+    integration plan) that is not a solution under the final plan: there the coarse
+    integration's error was larger than its estimate said (e.g. a long arc near a saddle,
+    whose sensitivity amplifies local errors), and nothing beyond it is kept."""
+    for i in range(coarse):
+        r = system.defect(tr.Y[i])
+        if not r <= CONSISTENT:
+            if i == 0:
+                break                       # the start itself: keep it, as solved before
+            events = [e for e in tr.events if e.index < i]
+            return pal.Trace(tr.Y[:i], tr.newton_iterations[:i], events,
+                             f"the integration is not accurate enough beyond "
+                             f"{pal.where(system, tr.Y[i - 1])}: under the re-planned "
+                             f"integration the next point is off by {r:.3g} (relative; its "
+                             f"error estimate did not see it: IntegrationOptions.tolerance)",
+                             tr.tangent, "accuracy")
+    return tr
 
 
 def _was_interrupted(tr: pal.Trace) -> bool:

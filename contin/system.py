@@ -8,6 +8,7 @@ residual, the Jacobian and the remaining monitors with their Jacobians.
 """
 from __future__ import annotations
 
+import math
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -230,9 +231,31 @@ class System:
         return ca.Function("step", [y, t, ds, s, p, tol, kmax],
                            [ca.densify(ca.vertcat(state, count, ca.MX(0), body, extra))])
 
+    def defect(self, y: np.ndarray) -> float:
+        """How far ``y`` is from a solution, as the size of the smallest Newton update that
+        would correct it (relative to ``1 + |y|``): meaningful also where the residual is
+        amplified by ill-conditioning (a long arc near a saddle)."""
+        G, J, _, _, _ = self.evaluate(y)
+        return newton_defect(G, J, y, self.n_u)
+
     def evaluate(self, y: np.ndarray):
         """``(G, G_y, M, M_y, X)`` at ``y`` for the active monitors (one CasADi call);
         ``X`` holds the problem's extra outputs (segment error estimates and watch values,
         see :meth:`Problem.errors` and :meth:`Problem.watch_minima`)."""
         self.evaluations += 1
         return self._split(self._kernel(y[: self.n_u], self.params(y)))
+
+
+def newton_defect(G: np.ndarray, J: np.ndarray, y: np.ndarray, n_u: int) -> float:
+    """``|du| / (1 + |y|)`` for the smallest update ``du`` with ``G + J du = 0`` (the
+    distance to the solution set to first order, whatever the branch's direction: a branch
+    that is vertical in its parameter is no harder than another); the residual's size
+    where the numbers are not finite."""
+    size = 1.0 + float(np.max(np.abs(y), initial=0.0))
+    if not (np.all(np.isfinite(G)) and np.all(np.isfinite(J))):
+        return math.inf
+    try:
+        du = np.linalg.lstsq(J, -G, rcond=None)[0]
+    except np.linalg.LinAlgError:
+        return float(np.max(np.abs(G), initial=0.0)) / size
+    return float(np.max(np.abs(du), initial=0.0)) / size
