@@ -24,3 +24,12 @@ def cpu_seconds(pid: int) -> float:
     """CPU time (user + system, s) used so far by process ``pid`` (Linux /proc)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def signals_as_a_terminal_has_them() -> None:
+    """``preexec_fn`` of a child that the test interrupts: Ctrl-C and SIGHUP delivered as in a
+    terminal, even where this test run inherited them ignored (a suite started in the
+    background by a non-interactive shell ignores SIGINT, and so would every child)."""
+    import signal
+    for s in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(s, signal.SIG_DFL)

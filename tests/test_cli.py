@@ -21,7 +21,7 @@ from contin import cli
 
 import numpy as np
 
-from script_helpers import contin_script, cpu_seconds
+from script_helpers import contin_script, cpu_seconds, signals_as_a_terminal_has_them
 import reference         # the independent closed form and simulator (tests/reference.py)
 
 R = reference
@@ -413,7 +413,8 @@ def test_script_ctrl_c_exits_130(tmp_path):
         p = subprocess.Popen([exe, "fold-curve", "drillstring", "--params", "k2", "Omega2",
                               "--from", "0", "--to", "0.9", "--max-step", "1e-6",
                               "--max-points", "100000", "--out", str(out_file)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=signals_as_a_terminal_has_them)
         deadline = time.monotonic() + 60
         while p.poll() is None and cpu_seconds(p.pid) < cpu and time.monotonic() < deadline:
             time.sleep(0.02)

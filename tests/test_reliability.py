@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from script_helpers import contin_script, cpu_seconds
+from script_helpers import contin_script, cpu_seconds, signals_as_a_terminal_has_them
 import reference as R
 from contin import (Branch, ContinuationOptions, ConvergenceError, cli, continuation,
                     load_branches, pseudo_arclength as pal, save_branches)
@@ -493,7 +493,8 @@ def _interrupt(argv, cpu: float, presses: int = 1, sig=signal.SIGINT):
     SIGINT that lands inside its calls), press twice more: the third Ctrl-C stops it."""
     env = dict(os.environ, CONTIN_COMPILE=os.environ.get("CONTIN_COMPILE", "off"))
     p = subprocess.Popen([contin_script()] + [str(a) for a in argv], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=env)
+                         stderr=subprocess.PIPE, text=True, env=env,
+                         preexec_fn=signals_as_a_terminal_has_them)
     deadline = time.monotonic() + 60
     while p.poll() is None and cpu_seconds(p.pid) < cpu and time.monotonic() < deadline:
         time.sleep(0.02)
