@@ -27,6 +27,7 @@ import numpy as np
 
 from .errors import ConvergenceError
 from .options import ContinuationOptions
+from .roots import illinois
 from .system import System
 
 Border = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[float, np.ndarray]]
@@ -158,29 +159,20 @@ def along_step(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, k: i
             return w0, 1, M, X
         return w, it, M, X
 
-    a, b, fa, fb = 0.0, 1.0, float(Ma), float(Mb)
-    total, side, best = 0, 0, None
-    for i in range(60):
-        f = b - fb * (b - a) / (fb - fa)
-        if not 0.0 < f < 1.0 or not a < f < b and not b < f < a:
-            f = 0.5 * (a + b)
-        w, it, M, X = at(f)
-        total += it
-        fc = float(M[k])
-        best = (w, total, M, X)
-        if abs(fc) <= opts.locate_tol * (1.0 + abs(fa) + abs(fb)) or abs(b - a) <= 1e-14:
-            return best
-        if (fc > 0) == (fb > 0):
-            b, fb = f, fc
-            if side == -1:
-                fa *= 0.5
-            side = -1
-        else:
-            a, fa = f, fc
-            if side == 1:
-                fb *= 0.5
-            side = 1
-    raise ConvergenceError("regula falsi along the step did not converge")
+    seen: dict[float, tuple] = {}
+    total = [0]
+
+    def monitor(f):
+        seen[f] = at(f)
+        total[0] += seen[f][1]
+        return float(seen[f][2][k])
+
+    f = illinois(monitor, 0.0, 1.0, float(Ma), float(Mb), xtol=1e-14,
+                 ftol=opts.locate_tol * (1.0 + abs(Ma) + abs(Mb)), max_iter=60, strict=True)
+    if f not in seen:
+        monitor(f)
+    w, _, M, X = seen[f]
+    return w, total[0], M, X
 
 
 def tangent(J: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:

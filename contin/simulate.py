@@ -19,6 +19,7 @@ import numpy as np
 from .compiled import Evaluator
 from .errors import NoSolution
 from .flow import EXPLICIT, _step_function
+from .roots import illinois
 from .model import GrazingObject, HybridModel
 
 
@@ -125,36 +126,6 @@ class _Solution:
     sol: _Dense
 
 
-def _root(fun, a: float, b: float, fa: float, fb: float, xtol: float) -> float:
-    """A zero of ``fun`` in ``[a, b]`` (``fa``, ``fb`` of opposite signs or one zero) by the
-    Illinois variant of regula falsi, bisecting where it stalls."""
-    if fa == 0:
-        return a
-    if fb == 0:
-        return b
-    side = 0
-    for it in range(200):
-        c = b - fb * (b - a) / (fb - fa)
-        if not a < c < b and not b < c < a or it % 8 == 7:
-            c = 0.5 * (a + b)
-        fc = fun(c)
-        if fc == 0 or abs(b - a) <= xtol:
-            return c
-        if (fc > 0) == (fb > 0):
-            b, fb = c, fc
-            if side == -1:
-                fa *= 0.5
-            side = -1
-        else:
-            a, fa = c, fc
-            if side == 1:
-                fb *= 0.5
-            side = 1
-        if abs(b - a) <= xtol:
-            return 0.5 * (a + b) if fa and fb else (a if fa == 0 else b)
-    return 0.5 * (a + b)
-
-
 def _explicit_ivp(step, p: np.ndarray, t0: float, t1: float, x0: np.ndarray, rtol: float,
                   events: list, max_evaluations: int, h0: float = 0.0) -> _Solution:
     """Integrate ``x' = field`` (the one ``step`` advances) from ``t0`` to ``t1`` with adaptive
@@ -209,7 +180,7 @@ def _explicit_ivp(step, p: np.ndarray, t0: float, t1: float, x0: np.ndarray, rto
                 continue
             x_k = x
             fun = lambda tt, e=e, x_k=x_k, t_k=t: float(e(tt, step(np.append(x_k, tt - t_k), p)[:-1]))
-            te = _root(fun, t, t_new, a, b, xtol=1e-14 * (1.0 + abs(t_new)))
+            te = illinois(fun, t, t_new, a, b, xtol=1e-14 * (1.0 + abs(t_new)))
             ye = step(np.append(x, te - t), p)[:-1]
             t_events[k].append(te)
             y_events[k].append(ye)
@@ -374,7 +345,7 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
                     fa, fb = h(t[j]), h(te)
                     if fa * fb > 0:
                         continue
-                    first = min(first, _root(h, t[j], te, fa, fb, xtol=1e-14 * (1.0 + abs(te))))
+                    first = min(first, illinois(h, t[j], te, fa, fb, xtol=1e-14 * (1.0 + abs(te))))
                     break
             if np.isfinite(first):
                 found.append((first, k, name))

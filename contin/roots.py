@@ -1,0 +1,42 @@
+"""One bracketing root finder for the engine (event times in simulations, special points
+along a continuation step)."""
+from __future__ import annotations
+
+from typing import Callable
+
+from .errors import ConvergenceError
+
+
+def illinois(fun: Callable[[float], float], a: float, b: float, fa: float, fb: float,
+             xtol: float, ftol: float = 0.0, max_iter: int = 200, strict: bool = False) -> float:
+    """A zero of ``fun`` in ``[a, b]`` (``fa``, ``fb`` of opposite signs or one zero) by the
+    Illinois variant of regula falsi, bisecting where it stalls (every eighth step): done
+    where ``|fun| <= ftol`` or the bracket is shorter than ``xtol``.  After ``max_iter``
+    steps the bracket's midpoint, or with ``strict`` a ConvergenceError."""
+    if fa == 0:
+        return a
+    if fb == 0:
+        return b
+    side = 0
+    for it in range(max_iter):
+        c = b - fb * (b - a) / (fb - fa)
+        if not a < c < b and not b < c < a or it % 8 == 7:
+            c = 0.5 * (a + b)
+        fc = fun(c)
+        if abs(fc) <= ftol or abs(b - a) <= xtol:
+            return c
+        if (fc > 0) == (fb > 0):
+            b, fb = c, fc
+            if side == -1:
+                fa *= 0.5
+            side = -1
+        else:
+            a, fa = c, fc
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        if abs(b - a) <= xtol:
+            return 0.5 * (a + b) if fa and fb else (a if fa == 0 else b)
+    if strict:
+        raise ConvergenceError(f"regula falsi did not converge in {max_iter} steps")
+    return 0.5 * (a + b)
