@@ -246,3 +246,20 @@ def test_save_branches_misuse_says_what_to_pass(saved, tmp_path):
     with pytest.raises(TypeError, match="got one Branch"):
         contin.branch.branches_to_csv(ss)
     assert not out.exists()
+
+
+def test_badly_conditioned_points_are_not_refused_for_their_residual(tmp_path):
+    """The softening branch (printed, Omega2 = 4) runs into a saddle connection: its slip arcs
+    grow long and the shooting Jacobian's norm huge, so a converged point's residual is large
+    (up to 3e-4) although the Newton correction it needs is tiny.  Its last points pass
+    orbit()'s check; the same points with one start state moved by
+    1e-4 relative are refused.  (In memory: the branch keeps its refined integration plan;
+    a branch file does not store it yet.)"""
+    m = drillstring.pendulum("printed", Omega2=4.0)
+    b = continuation.branch(m, "stick-slip", "k2", -0.7, -0.9)
+    assert b.summary("period")[-1] > 30                  # deep into the connection
+    for i in range(len(b) - 5, len(b)):
+        assert b.orbit(i)
+    b.U[-1, 0] *= 1 + 1e-4
+    with pytest.raises(FileFormatError, match="residual"):
+        b.orbit(len(b) - 1)
