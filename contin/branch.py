@@ -403,6 +403,23 @@ class Branch:
         ax.set_ylabel(ylabel)
         return ax
 
+    def _stored_plan(self, integration) -> tuple | None:
+        """The integration plan the branch was computed with (``meta["plan"]``, e.g.
+        ``["24e", "12e"]``: steps and scheme per segment), unless the caller gives other
+        integration options."""
+        from .flow import EXPLICIT, STIFF, SegmentPlan
+        raw = self.meta.get("plan")
+        if raw is None or integration is not None:
+            return None
+        schemes = {EXPLICIT[0]: EXPLICIT, STIFF[0]: STIFF}
+        try:
+            plan = tuple(SegmentPlan(int(s[:-1]), schemes[s[-1]]) for s in raw)
+        except (TypeError, ValueError, KeyError, IndexError):
+            raise FileFormatError(f"branch meta plan must be a list like ['24e', '12s'], got {raw!r}") from None
+        if any(not 1 <= pl.steps <= 100000 for pl in plan):
+            raise FileFormatError(f"branch meta plan has an impossible number of steps: {raw!r}")
+        return plan
+
     def orbit(self, i: int, model=None, integration=None) -> list[tuple[str, np.ndarray, np.ndarray]]:
         """The orbit of point ``i``: per segment ``(mode, t, X)`` with ``X`` of shape
         (n_states, samples) and ``t`` the time from the orbit's start (s).
@@ -422,7 +439,7 @@ class Branch:
             if model is None:
                 raise ModelError("this branch was loaded from a file: pass model= to rebuild orbits")
             from .continuation import problem as make_problem
-            prob = make_problem(model, self.object, integration)
+            prob = make_problem(model, self.object, integration, self._stored_plan(integration))
             if list(prob.unknown_names) != self.unknown_names:
                 raise FileFormatError(
                     f"branch has unknowns {', '.join(self.unknown_names)}, object {self.object} of "

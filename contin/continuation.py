@@ -369,6 +369,10 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
                stable=stable[sl], multipliers=M[sl],
                newton_iterations=tr.newton_iterations[sl], labels=labels[sl], special=[],
                stop_reason=stop_reason, problem=prob)
+    if any(pl != SegmentPlan(prob.opts.steps) for pl in prob.plan):
+        # a refined integration: kept with the branch (and its files), so that a loaded
+        # branch re-checks and draws its points with the plan they were computed with
+        b.meta["plan"] = [str(pl) for pl in prob.plan]
     for ev in tr.events:
         if first <= ev.index < keep:
             guess = None

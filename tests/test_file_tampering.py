@@ -253,13 +253,23 @@ def test_badly_conditioned_points_are_not_refused_for_their_residual(tmp_path):
     grow long and the shooting Jacobian's norm huge, so a converged point's residual is large
     (up to 3e-4) although the Newton correction it needs is tiny.  Its last points pass
     orbit()'s check; the same points with one start state moved by
-    1e-4 relative are refused.  (In memory: the branch keeps its refined integration plan;
-    a branch file does not store it yet.)"""
+    1e-4 relative are refused.  The branch file keeps the refined integration plan the
+    points were computed with (``meta["plan"]``), so a loaded branch checks them with it."""
     m = drillstring.pendulum("printed", Omega2=4.0)
     b = continuation.branch(m, "stick-slip", "k2", -0.7, -0.9)
     assert b.summary("period")[-1] > 30                  # deep into the connection
+    assert b.meta["plan"][0] != "12e"                    # the long slip arc needed more steps
     for i in range(len(b) - 5, len(b)):
         assert b.orbit(i)
+    for ext in ("json", "csv"):
+        b.save(tmp_path / f"s.{ext}")
+        c = Branch.load(tmp_path / f"s.{ext}")
+        assert c.meta["plan"] == b.meta["plan"]
+        for i in range(len(c) - 5, len(c)):
+            assert c.orbit(i, model=m)
     b.U[-1, 0] *= 1 + 1e-4
     with pytest.raises(FileFormatError, match="residual"):
         b.orbit(len(b) - 1)
+    c.meta["plan"] = ["x"]
+    with pytest.raises(FileFormatError, match="plan"):
+        c.orbit(0, model=m)
