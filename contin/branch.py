@@ -972,7 +972,7 @@ def check_solution(branch: Branch, i: int, prob) -> None:
     r, J = out[:n], out[n:n + n * d].reshape((n, d), order="F")
     # the Newton update that would correct the point (its residual alone is amplified by
     # ill-conditioning, e.g. on a long arc near a saddle)
-    err = newton_defect(r, J, np.concatenate([u, p[list(free)]]), n)
+    err = newton_defect(r, J, np.concatenate([u, p[list(free)]]))
     if not err <= RESIDUAL_TOL:
         raise FileFormatError(
             f"point {i} of the branch is not a solution of {branch.object} for model "

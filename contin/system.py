@@ -86,7 +86,6 @@ class System:
         self._kernel_fn = problem.kernel(tuple(self.free_idx), tuple(self.pinned))
         self._kernel = compiled.Evaluator(self._kernel_fn)
         self._n_active = len(self.active)
-        self._corrector: _Buffered | None = None
         self._stepper: _Buffered | None = None
         self._free_params = [self.model.parameters[n] for n in self.free]
         self._values = self.model.pdict(self.p)
@@ -236,7 +235,7 @@ class System:
         would correct it (relative to ``1 + |y|``): meaningful also where the residual is
         amplified by ill-conditioning (a long arc near a saddle)."""
         G, J, _, _, _ = self.evaluate(y)
-        return newton_defect(G, J, y, self.n_u)
+        return newton_defect(G, J, y)
 
     def evaluate(self, y: np.ndarray):
         """``(G, G_y, M, M_y, X)`` at ``y`` for the active monitors (one CasADi call);
@@ -246,7 +245,7 @@ class System:
         return self._split(self._kernel(y[: self.n_u], self.params(y)))
 
 
-def newton_defect(G: np.ndarray, J: np.ndarray, y: np.ndarray, n_u: int) -> float:
+def newton_defect(G: np.ndarray, J: np.ndarray, y: np.ndarray) -> float:
     """``|du| / (1 + |y|)`` for the smallest update ``du`` with ``G + J du = 0`` (the
     distance to the solution set to first order, whatever the branch's direction: a branch
     that is vertical in its parameter is no harder than another); the residual's size
