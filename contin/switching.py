@@ -328,6 +328,24 @@ def doubled_object(model: HybridModel, obj: str) -> tuple[HybridModel, str]:
     return new, name
 
 
+def _perturbed(system, ystar: np.ndarray, direction: np.ndarray, eps: float, options,
+               accept) -> list:
+    """The solutions at distance ``+eps`` and ``-eps`` from ``ystar`` along ``direction``
+    (Newton's method bordered by that distance), each None where Newton fails or
+    ``accept(z, sign)`` refuses it."""
+    out = []
+    for sign in (1.0, -1.0):
+        try:
+            z, *_ = pal.newton(system, ystar + sign * eps * direction,
+                               _border(direction, ystar, sign * eps), options.newton_tol,
+                               4 * options.max_newton)
+        except ConvergenceError:
+            out.append(None)
+            continue
+        out.append(z if accept(z, sign) else None)
+    return out
+
+
 def _border(direction: np.ndarray, y0: np.ndarray, eps: float):
     """Border ``direction . (y - y0) = eps`` for :func:`pseudo_arclength.newton`."""
     return lambda z, M, Mj: (float(direction @ (z - y0)) - eps, direction)
@@ -385,16 +403,9 @@ def _from_doubling(model, point, stop, obj, amplitude, bounds, options, integrat
                          "the doubled orbit's null space (the flip point is degenerate)")
     phi /= np.linalg.norm(phi)
     eps = _amplitude(amplitude, 0.02 * max(1.0, float(np.max(np.abs(u1)))))
-    sols = []
-    for sign in (1.0, -1.0):
-        try:
-            z, *_ = pal.newton(sys2, ystar + sign * eps * phi, _border(phi, ystar, sign * eps),
-                               options.newton_tol, 4 * options.max_newton)
-        except ConvergenceError:
-            sols.append(None)
-            continue
-        gap = float(np.linalg.norm(z[:nu] - z[nu:2 * nu]))
-        sols.append(z if gap > 0.25 * math.sqrt(2) * eps else None)
+    # a doubled orbit whose two copies differ (not the original orbit run twice)
+    sols = _perturbed(sys2, ystar, phi, eps, options,
+                      lambda z, sign: float(np.linalg.norm(z[:nu] - z[nu:2 * nu])) > 0.25 * math.sqrt(2) * eps)
     sign = 1.0
     if sols[0] is None:
         sols, sign = sols[::-1], -1.0
@@ -505,17 +516,9 @@ def _from_branch_point(model, point, stop, branch, amplitude, bounds, options,
     new = t2 if c1 >= c2 else t1
     eps = _amplitude(amplitude, 0.02 * max(1.0, float(np.max(np.abs(ystar)))))
     pstar = point.value
-    starts = []
-    for sign in (1.0, -1.0):
-        try:
-            z, *_ = pal.newton(system, ystar + sign * eps * new, _border(new, ystar, sign * eps),
-                               options.newton_tol, 4 * options.max_newton)
-        except ConvergenceError:
-            starts.append(None)
-            continue
-        # on the new branch, not fallen back onto the old one
-        near = np.linalg.norm(z - (ystar + sign * eps * new)) <= 0.5 * eps
-        starts.append(z if near else None)
+    # on the new branch, not fallen back onto the old one
+    starts = _perturbed(system, ystar, new, eps, options,
+                        lambda z, sign: np.linalg.norm(z - (ystar + sign * eps * new)) <= 0.5 * eps)
     pz = [None if z is None else float(z[-1]) for z in starts]
     lo, hi = _interval(model, point, pstar, stop, bounds, 0,
                        f"the other branch through the branch point {param}={pstar:.10g}")
