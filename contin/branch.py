@@ -407,17 +407,17 @@ class Branch:
         """The integration plan the branch was computed with (``meta["plan"]``, e.g.
         ``["24e", "12e"]``: steps and scheme per segment), unless the caller gives other
         integration options."""
-        from .flow import EXPLICIT, STIFF, SegmentPlan
+        from .flow import SegmentPlan
         raw = self.meta.get("plan")
         if raw is None or integration is not None:
             return None
-        schemes = {EXPLICIT[0]: EXPLICIT, STIFF[0]: STIFF}
         try:
-            plan = tuple(SegmentPlan(int(s[:-1]), schemes[s[-1]]) for s in raw)
-        except (TypeError, ValueError, KeyError, IndexError):
-            raise FileFormatError(f"branch meta plan must be a list like ['24e', '12s'], got {raw!r}") from None
-        if any(not 1 <= pl.steps <= 100000 for pl in plan):
-            raise FileFormatError(f"branch meta plan has an impossible number of steps: {raw!r}")
+            if isinstance(raw, str):
+                raise TypeError
+            plan = tuple(SegmentPlan.parse(s) for s in raw)
+        except (TypeError, ValueError):
+            raise FileFormatError(f"branch meta plan must be a list like ['24e', '12s', "
+                                  f"'3s:16,40,16'], got {raw!r}") from None
         return plan
 
     def orbit(self, i: int, model=None, integration=None) -> list[tuple[str, np.ndarray, np.ndarray]]:

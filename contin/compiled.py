@@ -73,6 +73,10 @@ CFLAGS = ["-shared", "-fPIC"]
 MAX_O1_BYTES = 1_500_000
 #: C files above this size are not compiled at all (bytes)
 MAX_C_BYTES = 6_000_000
+#: SX functions above this many instructions are not sent to the compiler at all: their C
+#: code would exceed MAX_C_BYTES (at 20 bytes or more an instruction), and serialising them
+#: for the worker costs seconds (a stiff segment's kernel with hundreds of steps)
+MAX_INSTRUCTIONS = 400_000
 #: wall-clock bound of one gcc run (s) and of the test run of its library
 COMPILE_SECONDS = 120.0
 CHECK_SECONDS = 60.0
@@ -286,7 +290,8 @@ def cached(fn: ca.Function | Callable[[], ca.Function], *key_parts: str,
         if f is not None:
             return f
     fn = build()
-    if so.with_name(so.name + ".skip").exists():
+    if so.with_name(so.name + ".skip").exists() or (
+            fn.is_a("SXFunction") and fn.n_instructions() > MAX_INSTRUCTIONS):
         return fn
     try:
         d.mkdir(parents=True, exist_ok=True)

@@ -27,7 +27,8 @@ from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
 from .problems.base import CHUNK
-from .problems.segments import doubling_error
+from .mesh import equidistributed, merged
+from .problems.segments import doubling_error, segment_profile, step_decay_rates
 from .summary import hermite_extrema
 from .system import System
 
@@ -137,23 +138,54 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
             continue
         pl = plans[i]
         if pl.scheme == EXPLICIT and not z[i] <= opts.resolution:
-            plans[i] = SegmentPlan(pl.steps, STIFF)
+            plans[i] = SegmentPlan(pl.steps, STIFF, pl.mesh)
             continue
+        es = None
+        if np.isfinite(e):
+            # the error and the stiffness step by step along the segment
+            n = len(prob.model.state_names)
+            j = prob.segment_time_index[i]
+            es, Js = segment_profile(prob._built, prob.segment_modes[i], opts, pl)(
+                u[j - n: j], u[j], p)
+            es = np.array(es).ravel()
+            steplen = u[j] * np.diff(np.asarray(pl.fractions))
+            if pl.scheme == EXPLICIT and not np.max(steplen * step_decay_rates(np.array(Js), n)) \
+                    <= opts.resolution:
+                # stiff inside the segment (not at its start)
+                plans[i] = SegmentPlan(pl.steps, STIFF, pl.mesh)
+                continue
         order = opts.order if pl.scheme == EXPLICIT else 2 * len(opts.stiff_sequence) - 2
         grow = (e / (opts.tolerance / 8)) ** (1.0 / order) if np.isfinite(e) else 8.0
         steps = int(math.ceil(pl.steps * min(8.0, max(1.5, grow))))
+        new = SegmentPlan(steps, pl.scheme) if pl.mesh is None else pl
+        if es is not None:
+            # steps where the error is: a mesh, if it needs clearly fewer steps than equal
+            # ones (or the plan has one already)
+            if np.all(np.isfinite(es)) and np.sum(es) > 0:
+                mp = equidistributed(pl, es * (e / np.sum(es)), order, opts.tolerance / 8)
+                if pl.mesh is not None or MESH_GAIN * mp.steps <= steps:
+                    new = mp
+        if new is pl:
+            new = pl.refined(2)
+        steps = new.steps
         if steps > opts.max_steps:
             if pl.scheme == EXPLICIT:
-                plans[i] = SegmentPlan(pl.steps, STIFF)
+                plans[i] = SegmentPlan(pl.steps, STIFF, pl.mesh)
                 continue
             raise NoSolution(
                 f"segment {prob.segment_labels[i]} of {prob.obj_name} needs more than "
                 f"IntegrationOptions.max_steps={opts.max_steps} steps for the tolerance "
                 f"{opts.tolerance:g} (error estimate {e:.3g} with {pl.steps}); raise max_steps "
                 f"or the tolerance")
-        plans[i] = SegmentPlan(steps, pl.scheme)
+        plans[i] = new
     return problem(prob.model, prob.obj_name, opts, tuple(plans))
 
+
+#: A segment gets a non-uniform mesh only if equal steps would need this many times more
+#: steps: a mesh equidistributes the *local* error estimate, which can let the global error
+#: grow on long slow arcs near a saddle (where local errors are small but amplified);
+#: where the error is spread out, equal steps are the safer choice.
+MESH_GAIN = 2.0
 
 #: Most successive refinements of the integration at one point.
 REFINEMENTS = 8
@@ -213,8 +245,13 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
     the problem with the segments re-planned and go on from that point."""
     tr = pal.trace(system, y0, direction, limits, opts)
     coarse = 0          # points traced with a coarser plan than the last
-    for _ in range(4 * REFINEMENTS):
-        if tr.stop_kind != "accuracy":
+    idle, points = 0, len(tr.Y)
+    while tr.stop_kind == "accuracy":
+        # a plan moved with the solution (a mesh) may need re-planning all along a branch;
+        # re-plans that gain no point are bounded
+        idle = idle + 1 if len(tr.Y) <= points else 0
+        points = len(tr.Y)
+        if idle > REFINEMENTS:
             break
         # re-plan where the estimate grew too large, go on from the last accepted point
         z = tr.refine_at
@@ -224,8 +261,9 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
         except NoSolution as e:
             tr.stop_reason = str(e)
             break
-        if finer is None:
-            finer = system.problem
+        # at least as fine as the plan so far (a mesh moved with the solution keeps its old
+        # short steps): every point traced stays a solution under the final plan
+        finer = _merged(system.problem, finer) if finer is not None else system.problem
         last = tr.Y[-1]
         new = System(finer, system.model.pdict(system.params(last)), system.free, system.pinned,
                      system.spans)
@@ -300,6 +338,31 @@ def _join(back: pal.Trace, ahead: pal.Trace) -> pal.Trace:
 def _work(system: System) -> int:
     """Total macro steps of a system's problem (the most finely integrated serves point data)."""
     return sum(pl.steps * (2 if pl.scheme == STIFF else 1) for pl in system.problem.plan)
+
+
+def _merged(a: Problem, b: Problem) -> Problem:
+    """The problem whose every segment plan is at least as fine as ``a``'s and ``b``'s
+    (:func:`contin.mesh.merged`); ``a`` or ``b`` itself where that one already is."""
+    plans = tuple(merged(x, y) for x, y in zip(a.plan, b.plan))
+    if plans == tuple(b.plan):
+        return b
+    if plans == tuple(a.plan):
+        return a
+    return problem(a.model, a.obj_name, a.opts, plans)
+
+
+def _finest(*systems: System) -> System:
+    """A system for the point data of points traced by ``systems`` (the same problem with
+    different integration plans): their finest, or one with their plans merged."""
+    best = max(systems, key=_work)
+    prob = best.problem
+    for s in systems:
+        prob = _merged(prob, s.problem)
+    if prob is best.problem:
+        return best
+    new = System(prob, best.model.pdict(best.p), best.free, best.pinned, best.spans)
+    new.scale = best.scale.copy()
+    return new
 
 
 def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
@@ -471,7 +534,7 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
         tr.stop_reason = f"towards {param}={start:g}: {back.stop_reason}; towards {param}={stop:g}: not traced"
         return _make_branch(back_system, tr, seed=len(back.Y) - 1)
     ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options)
-    finest = max(ahead_system, back_system, key=_work)
+    finest = _finest(ahead_system, back_system)
     tr = _join(back, ahead)
     tr.stop_reason = (f"towards {param}={start:g}: {back.stop_reason}; "
                       f"towards {param}={stop:g}: {ahead.stop_reason}")

@@ -164,7 +164,7 @@ def _curve(model, point, param, bounds, direction, options, integration) -> Bran
             continue
         final, tr = cont._run(system, y0, float(d), limits, options)
         parts.append(tr)
-        finest = final if cont._work(final) > cont._work(finest) else finest
+        finest = cont._finest(finest, final)
         if cont._was_interrupted(tr):
             break                      # Ctrl-C: keep what was traced, do not start the other way
     if len(parts) == 1 and len(dirs) == 2:

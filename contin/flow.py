@@ -150,13 +150,83 @@ UNROLL_LIMIT = 400_000
 
 @dataclasses.dataclass(frozen=True)
 class SegmentPlan:
-    """How one segment is integrated: ``steps`` macro steps of ``scheme``."""
+    """How one segment is integrated: ``steps`` macro steps of ``scheme``.
+
+    ``mesh`` (optional): the steps' relative lengths as positive integers, one per step;
+    step ``j`` of a segment of duration ``T`` is ``T * mesh[j] / sum(mesh)``.  Without it
+    the steps are equal.  A mesh is a fixed partition of the segment's (unknown) duration,
+    so the flow stays a smooth function of ``(x0, T, p)`` and its derivatives stay exact;
+    the planner (``continuation.planned``) puts short steps where the segment's error
+    estimate is concentrated (a boundary layer of a stiff friction law, say).
+    """
 
     steps: int
     scheme: str = EXPLICIT
+    mesh: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.mesh is not None:
+            mesh = tuple(int(u) for u in self.mesh)
+            if len(mesh) != self.steps or any(u < 1 for u in mesh):
+                raise ValueError(f"a segment plan's mesh needs {self.steps} positive integers, "
+                                 f"got {len(mesh)}")
+            if len(set(mesh)) == 1:
+                mesh = None                         # equal steps: the uniform plan itself
+            object.__setattr__(self, "mesh", mesh)
 
     def __str__(self) -> str:
-        return f"{self.steps}{self.scheme[0]}"
+        text = f"{self.steps}{self.scheme[0]}"
+        if self.mesh is None:
+            return text
+        runs, prev, count = [], self.mesh[0], 0
+        for u in self.mesh:
+            if u == prev:
+                count += 1
+                continue
+            runs.append(f"{prev}*{count}" if count > 1 else str(prev))
+            prev, count = u, 1
+        runs.append(f"{prev}*{count}" if count > 1 else str(prev))
+        return f"{text}:{','.join(runs)}"
+
+    @classmethod
+    def parse(cls, text: str) -> "SegmentPlan":
+        """The plan written by ``str(plan)``, e.g. ``"24e"`` or ``"5s:16*3,40,16"``
+        (ValueError if it is not one)."""
+        head, _, tail = str(text).partition(":")
+        schemes = {EXPLICIT[0]: EXPLICIT, STIFF[0]: STIFF}
+        if len(head) < 2 or head[-1] not in schemes:
+            raise ValueError(f"not a segment plan: {text!r}")
+        steps = int(head[:-1])
+        if not 1 <= steps <= 100000:
+            raise ValueError(f"a segment plan has an impossible number of steps: {text!r}")
+        mesh = None
+        if tail:
+            mesh = []
+            for run in tail.split(","):
+                u, _, n = run.partition("*")
+                mesh += [int(u)] * (int(n) if n else 1)
+        return cls(steps, schemes[head[-1]], tuple(mesh) if mesh is not None else None)
+
+    @property
+    def fractions(self) -> tuple[float, ...]:
+        """Times of the ``steps + 1`` nodes as fractions of the segment's duration."""
+        if self.mesh is None:
+            return tuple(j / self.steps for j in range(self.steps + 1))
+        total, acc, out = sum(self.mesh), 0, [0.0]
+        for u in self.mesh:
+            acc += u
+            out.append(acc / total)
+        return tuple(out)
+
+    @property
+    def largest(self) -> float:
+        """The longest step as a fraction of the segment's duration."""
+        return 1.0 / self.steps if self.mesh is None else max(self.mesh) / sum(self.mesh)
+
+    def refined(self, factor: int) -> "SegmentPlan":
+        """Every step split into ``factor`` equal parts."""
+        mesh = None if self.mesh is None else tuple(u for u in self.mesh for _ in range(factor))
+        return SegmentPlan(self.steps * factor, self.scheme, mesh)
 
 
 def _tableau(rows: list[list[ca.SX]], sequence: Sequence[int]) -> tuple[ca.SX, ca.SX]:
@@ -251,6 +321,8 @@ class LiftedFlow:
     p: ca.SX
     Z: ca.SX
     E: ca.SX
+    #: step lengths in units of ``h`` (a mesh), or None for ``steps`` steps of ``h``
+    weights: list[float] | None = None
 
 
 _LIFTED: list[LiftedFlow] | None = None
@@ -283,10 +355,11 @@ def differentiates_lifted(fn: ca.Function) -> bool:
     return any(LIFT in g.name() and g.name() != LIFT for g in fn.find_functions())
 
 
-def _lifted(step: ca.Function, steps: int, x0: ca.SX, h: ca.SX, p: ca.SX) -> tuple[list[ca.SX], ca.SX]:
+def _lifted(step: ca.Function, steps: int, x0: ca.SX, h: ca.SX, p: ca.SX,
+            weights: list[float] | None = None) -> tuple[list[ca.SX], ca.SX]:
     n, m = x0.shape[0], p.shape[0]
     Z, E = ca.SX.sym("z", n, steps), ca.SX.sym("e", 1, steps)
-    _LIFTED.append(LiftedFlow(step, steps, x0, h, p, Z, E))
+    _LIFTED.append(LiftedFlow(step, steps, x0, h, p, Z, E, weights))
     if not _MARKED:
         return [x0] + [Z[:, j] for j in range(steps)], ca.sum2(E)
     xs, hs, ps, zs, es, c = (ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m),
@@ -308,11 +381,22 @@ def _step_function(f: Field, n: int, m: int, sequence: Sequence[int], scheme: st
     return ca.Function("step", [xs_, hs_, ps_], [x1, err])
 
 
+def _weights(steps: int, mesh: Sequence[int] | None) -> list[float] | None:
+    """Step lengths in units of ``T / steps`` (mean one), or None for equal steps."""
+    if mesh is None:
+        return None
+    total = sum(mesh)
+    return [steps * u / total for u in mesh]
+
+
 def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
                 sequence: Sequence[int], scheme: str = EXPLICIT,
-                form: str = UNROLLED, jacobian: bool = True) -> tuple[list[ca.SX], ca.SX]:
-    """States at the ``steps + 1`` equally spaced times ``0, T/steps, ..., T`` and the
-    summed error estimate of the steps.
+                form: str = UNROLLED, jacobian: bool = True,
+                mesh: Sequence[int] | None = None,
+                per_step: bool = False) -> tuple[list[ca.SX], ca.SX]:
+    """States at the ``steps + 1`` times ``0, T/steps, ..., T`` (or at the nodes of
+    ``mesh``, see :class:`SegmentPlan`) and the summed error estimate of the steps (with
+    ``per_step``: the list of the steps' estimates).
 
     One step is built symbolically once, as a CasADi function, and called
     ``steps`` times: inlined (``form`` unrolled; the calls inline in C++, which keeps
@@ -320,21 +404,27 @@ def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
     within :func:`lifting`, the nodes are free symbols.
     """
     n, m = x0.shape[0], p.shape[0]
+    w = _weights(steps, mesh)
     if is_constant(f, n, m):
         v = f(x0, p)
-        return [x0 + (T * j / steps) * v for j in range(steps + 1)], ca.SX(0)
+        frac = SegmentPlan(steps, mesh=tuple(mesh) if mesh is not None else None).fractions
+        return [x0 + (T * c) * v for c in frac], ([ca.SX(0)] * steps if per_step else ca.SX(0))
     step = _step_function(f, n, m, sequence, scheme)
     h = T / steps
-    if _LIFTED is not None:
-        return _lifted(step, steps, x0, h, p)
+    if _LIFTED is not None and not per_step:
+        return _lifted(step, steps, x0, h, p, w)
     if stepwise(form, steps, step, jacobian):
         step = ca.Function(f"step_{scheme}", step.sx_in(), step.call(step.sx_in()),
                            {"never_inline": True})
-    xs = [x0]
-    err = ca.SX(0)
-    for _ in range(steps):
-        x1, e = step(xs[-1], h, p)
+    xs, es = [x0], []
+    for j in range(steps):
+        x1, e = step(xs[-1], h if w is None else h * w[j], p)
         xs.append(x1)
+        es.append(e)
+    if per_step:
+        return xs, es
+    err = ca.SX(0)
+    for e in es:
         err = err + e
     return xs, err
 
@@ -349,7 +439,15 @@ def segment_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptio
                  plan: SegmentPlan) -> tuple[list[ca.SX], ca.SX]:
     """Macro-step states ``[x0, ..., x(T)]`` of one segment and its error estimate."""
     seq = opts.stiff_sequence if plan.scheme == STIFF else opts.sequence
-    return flow_points(f, x0, T, p, plan.steps, seq, plan.scheme, opts.form)
+    return flow_points(f, x0, T, p, plan.steps, seq, plan.scheme, opts.form, mesh=plan.mesh)
+
+
+def step_errors(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
+                plan: SegmentPlan) -> list[ca.SX]:
+    """The error estimate of each macro step of one segment (for the planner's mesh)."""
+    seq = opts.stiff_sequence if plan.scheme == STIFF else opts.sequence
+    return flow_points(f, x0, T, p, plan.steps, seq, plan.scheme, opts.form, mesh=plan.mesh,
+                       per_step=True)[1]
 
 
 def flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
@@ -361,12 +459,21 @@ def flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
     return segment_flow(f, x0, T, p, opts, plan or SegmentPlan(opts.steps))[0][-1]
 
 
+def dense_plan(opts: IntegrationOptions, plan: SegmentPlan | None = None) -> SegmentPlan:
+    """The steps of a segment's orbit samples: at least ``dense_steps``, and never fewer than
+    twice the segment's macro steps (a mesh's steps each split alike)."""
+    plan = plan or SegmentPlan(opts.steps)
+    if plan.mesh is None:
+        return SegmentPlan(max(opts.dense_steps, 2 * plan.steps), plan.scheme)
+    return plan.refined(max(2, -(-opts.dense_steps // plan.steps)))
+
+
 def dense_flow(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, opts: IntegrationOptions,
                plan: SegmentPlan | None = None) -> list[ca.SX]:
-    """Samples of the orbit for summaries and plots (at least ``dense_steps + 1`` states,
-    and never fewer than twice the segment's macro steps)."""
-    plan = plan or SegmentPlan(opts.steps)
-    k = max(opts.dense_steps, 2 * plan.steps)
-    if plan.scheme == STIFF:
-        return flow_points(f, x0, T, p, k, opts.stiff_sequence[:3], STIFF, opts.form, False)[0]
-    return flow_points(f, x0, T, p, k, opts.dense_sequence, EXPLICIT, opts.form, False)[0]
+    """Samples of the orbit for summaries and plots, at the nodes of :func:`dense_plan`."""
+    d = dense_plan(opts, plan)
+    if d.scheme == STIFF:
+        return flow_points(f, x0, T, p, d.steps, opts.stiff_sequence[:3], STIFF, opts.form, False,
+                           mesh=d.mesh)[0]
+    return flow_points(f, x0, T, p, d.steps, opts.dense_sequence, EXPLICIT, opts.form, False,
+                       mesh=d.mesh)[0]

@@ -45,6 +45,8 @@ import numpy as np
 from contin import FixedPointObject, HybridModel, NoSolution, Parameter, ParameterError
 
 CONVENTIONS = ("physical", "printed")
+#: the creep phase of ``oscillation-creep``: bit speed below CREEP * eps
+CREEP = 3.0
 
 
 def _parameters(convention: str) -> list[Parameter]:
@@ -153,6 +155,15 @@ def pendulum(convention: str = "physical", **values: float) -> HybridModel:
             return np.array([(static - v["c1"] * om) / k1 - reach, om])
 
         m.add_object(CycleObject("oscillation", segments=[("slip", "section")], guess=on_section))
+        # the same orbit with its creep phase (bit speed below CREEP * eps, the smooth
+        # law's stick) as a segment of its own: the steep boundary layers where the bit
+        # enters and leaves the creep then sit at segment ends, where a segment's step mesh
+        # keeps them as the parameters move (for small eps; see docs/smooth-friction.md)
+        m.add_section("creep_in", w - CREEP * m.p["eps"], -1)
+        m.add_section("creep_out", w - CREEP * m.p["eps"], +1)
+        m.add_object(CycleObject("oscillation-creep", segments=[
+            ("slip", "creep_in"), ("slip", "creep_out"), ("slip", "section")], guess=on_section,
+            detect=True))
     return m.with_values(**values)
 
 

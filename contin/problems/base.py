@@ -312,7 +312,8 @@ class Problem:
             slot = {i: j for j, i in enumerate(free)}
             pe = ca.vertcat(*[q[slot[i]] if i in slot else P[i] for i in range(p.shape[0])])
             acc = fl.step.mapaccum(f"steps{k}", fl.steps, [0], [0])
-            X, E = acc(a, ca.repmat(b, 1, fl.steps), ca.repmat(pe, 1, fl.steps))
+            H = ca.repmat(b, 1, fl.steps) if fl.weights is None else b * ca.DM(fl.weights).T
+            X, E = acc(a, H, ca.repmat(pe, 1, fl.steps))
             S = ca.jacobian(ca.vec(X), ca.vertcat(a, b, q))       # nodes in (x0, h, free p)
             flow = ca.Function(f"flow{k}", [a, b, q, P], [X, E, S])
             Xk, Ek, Sk = flow(x0, h, ca.vertcat(*[P[i] for i in free]), P)
@@ -404,7 +405,7 @@ class Problem:
         raise NotImplementedError
 
     def stiffness(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """``(T_i / steps_i) * max(-Re lambda)`` per segment, ``lambda`` the eigenvalues of
+        """``(longest step of segment i) * max(-Re lambda)`` per segment, ``lambda`` the eigenvalues of
         ``f_x`` at the segment's start: a step length in units of the fastest decay
         (explicit steps are limited by stability, not accuracy, beyond about 2).  Fast
         rotation does not count: it must be resolved by any scheme."""
@@ -424,7 +425,7 @@ class Problem:
             T, J = out[i * (n * n + 1)], out[i * (n * n + 1) + 1:(i + 1) * (n * n + 1)]
             J = J.reshape((n, n), order="F")
             decay = float(np.max(-np.linalg.eigvals(J).real, initial=0.0)) if np.all(np.isfinite(J)) else np.inf
-            z.append(T / pl.steps * decay)
+            z.append(T * pl.largest * decay)
         return np.array(z)
 
     def batch_pointdata(self, U: np.ndarray, P: np.ndarray) -> list[np.ndarray]:

@@ -31,7 +31,7 @@ from typing import Mapping
 import casadi as ca
 import numpy as np
 
-from ..flow import SegmentPlan, dense_flow
+from ..flow import SegmentPlan, dense_flow, dense_plan
 from ..model import CycleObject
 from .. import simulate
 from .base import Expressions, Monitor, Problem
@@ -103,15 +103,14 @@ class Cycle(Problem):
             Rxe = Rx(xe, p)
             S = Rxe + ca.mtimes(fnext - ca.mtimes(Rxe, fminus), gx) / ca.mtimes(gx, fminus)
             Mono = ca.mtimes(ca.mtimes(S, Phi), Mono)
-            nodes_t = ca.horzcat(*[T[i] * j / (len(seg.nodes) - 1) for j in range(len(seg.nodes))])
+            nodes_t = ca.horzcat(*[T[i] * c for c in self._plan[i].fractions])
             for w, (vals, rates), expr in zip(seg.watches, seg.watch_values, seg.watch_exprs):
                 watch.append((w, vals, rates, nodes_t))
                 self.watch_exprs.append(expr)
             field = lambda x, q, f=f: f(x, q)
             pts = dense_flow(field, x0[i], T[i], p, self.opts, self._plan[i])
             orbit.append(ca.horzcat(*pts))
-            nd = len(pts) - 1
-            tt = ca.horzcat(*[T[i] * j / nd for j in range(nd + 1)])
+            tt = ca.horzcat(*[T[i] * c for c in dense_plan(self.opts, self._plan[i]).fractions])
             times.append(tt)
             for w, expr in zip(seg.watches, seg.watch_exprs):
                 dense_watch.append((w, *sampled(m, mode, expr, pts, p), tt))

@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ModelError
-from ..flow import SegmentPlan, dense_flow
+from ..flow import SegmentPlan, dense_flow, dense_plan
 from ..model import GrazingObject
 from .. import simulate
 from .base import Expressions, Monitor, Problem
@@ -80,9 +80,8 @@ class Grazing(Problem):
         M = ca.vertcat(*M)
         f = m.vector_field(obj.mode)
         pts = dense_flow(lambda x, q: f(x, q), x0, T, p, self.opts, self._plan[0])
-        nd = len(pts) - 1
-        tt = ca.horzcat(*[T * j / nd for j in range(nd + 1)])
-        nodes_t = ca.horzcat(*[T * j / (len(seg.nodes) - 1) for j in range(len(seg.nodes))])
+        tt = ca.horzcat(*[T * c for c in dense_plan(self.opts, self._plan[0]).fractions])
+        nodes_t = ca.horzcat(*[T * c for c in self._plan[0].fractions])
         self.watch_exprs = list(seg.watch_exprs)
         watch = [(w, v, r, nodes_t) for w, (v, r) in zip(seg.watches, seg.watch_values)]
         dense = [(w, *sampled(m, obj.mode, e, pts, p), tt) for w, e in zip(seg.watches, seg.watch_exprs)]

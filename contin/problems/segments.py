@@ -24,7 +24,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ..flow import IntegrationOptions, SegmentPlan, segment_flow
+from ..flow import IntegrationOptions, SegmentPlan, segment_flow, step_errors
 from ..model import HybridModel
 from ..summary import hermite_critical
 
@@ -229,13 +229,50 @@ def end_function(model: HybridModel, mode: str, opts: IntegrationOptions,
     return _ENDS[key]
 
 
+_PROFILES: dict[tuple, ca.Function] = {}
+
+
+def segment_profile(model: HybridModel, mode: str, opts: IntegrationOptions,
+                    plan: SegmentPlan) -> ca.Function:
+    """``(x0, T, p) -> (e, d)``: the error estimate of each macro step of one segment
+    integrated as ``plan`` says (1 x steps) and the fastest decay rate ``max(-Re lambda)``
+    of the vector field's Jacobian at each step's start (1 x steps; the eigenvalues of a
+    2 x 2 Jacobian in closed form, else the Gershgorin bound of its diagonal dominance is
+    not used: the rates are computed by numpy from ``J``).  Cached; the planner's mesh
+    and its choice of scheme are made from it."""
+    key = (model.fingerprint(), mode, opts.key(), plan)
+    if key not in _PROFILES:
+        x0, T = ca.SX.sym("x0", len(model.state_names)), ca.SX.sym("T")
+        f = model.vector_field(mode)
+        field = lambda x, q: f(x, q)
+        es = step_errors(field, x0, T, model.psym, opts, plan)
+        xs = segment_flow(field, x0, T, model.psym, opts, plan)[0]
+        jf = ca.Function("fx", [model.x, model.psym],
+                         [ca.densify(ca.jacobian(model.modes[mode].field, model.x))])
+        Js = [ca.vec(jf(x, model.psym)) for x in xs[:-1]]
+        _PROFILES[key] = ca.Function("profile", [x0, T, model.psym],
+                                     [ca.horzcat(*es), ca.horzcat(*Js)])
+    return _PROFILES[key]
+
+
+def step_decay_rates(J: np.ndarray, n: int) -> np.ndarray:
+    """``max(-Re lambda)`` (at least 0) of each column of ``J`` (``n x n`` Jacobians,
+    column-major, side by side), as :meth:`Problem.stiffness` measures one."""
+    J = np.asarray(J, float).reshape(n * n, -1)
+    out = np.empty(J.shape[1])
+    for j in range(J.shape[1]):
+        A = J[:, j].reshape((n, n), order="F")
+        out[j] = float(np.max(-np.linalg.eigvals(A).real, initial=0.0)) if np.all(np.isfinite(A)) else np.inf
+    return out
+
+
 def doubling_error(model: HybridModel, mode: str, opts: IntegrationOptions, plan: SegmentPlan,
                    x0: np.ndarray, T: float, p: np.ndarray) -> float:
     """``|x_N(T) - x_2N(T)|_inf / (1 + |x|_inf)``: the error of the segment with ``N`` steps,
     measured by step doubling (a check of the tableau's estimate where that may be
     optimistic: stiff segments, whose Jacobian varies within a step)."""
     a = np.array(end_function(model, mode, opts, plan)(x0, T, p)).ravel()
-    b = np.array(end_function(model, mode, opts, SegmentPlan(2 * plan.steps, plan.scheme))(x0, T, p)).ravel()
+    b = np.array(end_function(model, mode, opts, plan.refined(2))(x0, T, p)).ravel()
     return float(np.max(np.abs(a - b)) / (1.0 + np.max(np.abs(b))))
 
 
