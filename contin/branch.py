@@ -17,7 +17,7 @@ import os
 import re
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -208,10 +208,12 @@ class Branch:
 
     def __init__(self, *, model: str, variant: str, object: str, kind: str, free: list[str],
                  parameter_names: list[str], unknown_names: list[str], P: np.ndarray,
-                 U: np.ndarray, summaries: dict[str, np.ndarray], stable: np.ndarray,
-                 multipliers: np.ndarray, newton_iterations: np.ndarray, labels: list[str],
+                 U: np.ndarray, summaries: dict[str, np.ndarray] | None,
+                 stable: np.ndarray | None, multipliers: np.ndarray | None,
+                 newton_iterations: np.ndarray, labels: list[str],
                  special: list[SpecialPoint], stop_reason: str, problem=None,
-                 meta: dict[str, Any] | None = None) -> None:
+                 meta: dict[str, Any] | None = None,
+                 pointdata: Callable[[Any], tuple] | None = None) -> None:
         self.model = model
         self.variant = variant
         self.object = object
@@ -221,9 +223,16 @@ class Branch:
         self.unknown_names = list(unknown_names)
         self.P = np.asarray(P, float).reshape(-1, len(parameter_names))
         self.U = _rows(np.asarray(U, float), len(self.P))
-        self.summaries = {k: np.asarray(v, float) for k, v in summaries.items()}
-        self.stable = np.asarray(stable, bool)
-        self.multipliers = _rows(np.asarray(multipliers, complex), len(self.P))
+        # the summaries, stability and multipliers of every point: given, or computed on
+        # first use by ``pointdata(rows)`` -> (summaries, stable, multipliers) of those rows
+        # (all rows for None), so that a caller who reads only the special points (locate)
+        # does not pay for the point data of the whole branch
+        self._pointdata = pointdata
+        self._summaries: dict[str, np.ndarray] | None = None
+        self._stable: np.ndarray | None = None
+        self._multipliers: np.ndarray | None = None
+        if pointdata is None:
+            self._set_pointdata(summaries, stable, multipliers)
         self.newton_iterations = np.asarray(newton_iterations, int)
         self.labels = list(labels)
         self.special = list(special)
@@ -232,6 +241,52 @@ class Branch:
         #: free-form facts about the branch (JSON-serialisable), e.g. on which side of a
         #: fold curve the object exists: ``meta["exists_side"]``
         self.meta: dict[str, Any] = dict(meta or {})
+
+    # ------------------------------------------------------------------ point data
+    def _set_pointdata(self, summaries, stable, multipliers) -> None:
+        self._summaries = {k: np.asarray(v, float) for k, v in summaries.items()}
+        self._stable = np.asarray(stable, bool)
+        self._multipliers = _rows(np.asarray(multipliers, complex), len(self.P))
+
+    def _materialise(self) -> None:
+        """Compute the point data of every point now (where it was left for first use)."""
+        fn = self._pointdata
+        if fn is not None:
+            self._set_pointdata(*fn(None))
+            self._pointdata = None
+
+    @property
+    def summaries(self) -> dict[str, np.ndarray]:
+        """Every summary at every point, by name (see :meth:`summary`)."""
+        self._materialise()
+        return self._summaries
+
+    @summaries.setter
+    def summaries(self, value: dict[str, np.ndarray]) -> None:
+        self._materialise()
+        self._summaries = value
+
+    @property
+    def stable(self) -> np.ndarray:
+        """Stability of every point (bool)."""
+        self._materialise()
+        return self._stable
+
+    @stable.setter
+    def stable(self, value: np.ndarray) -> None:
+        self._materialise()
+        self._stable = value
+
+    @property
+    def multipliers(self) -> np.ndarray:
+        """Floquet multipliers (cycles) or eigenvalues (equilibria), one row per point."""
+        self._materialise()
+        return self._multipliers
+
+    @multipliers.setter
+    def multipliers(self, value: np.ndarray) -> None:
+        self._materialise()
+        self._multipliers = value
 
     # ------------------------------------------------------------------ access
     def __len__(self) -> int:
@@ -361,6 +416,10 @@ class Branch:
         return {n: float(v) for n, v in zip(self.parameter_names, self.P[i])}
 
     def point_summary(self, i: int) -> dict[str, float]:
+        if self._pointdata is not None:
+            # one point's data (the same numbers as the whole branch's, computed alone)
+            summaries = self._pointdata([i])[0]
+            return {k: float(v[0]) for k, v in summaries.items()}
         return {k: float(v[i]) for k, v in self.summaries.items()}
 
     def plot(self, y: str | None = None, ax=None, **style):

@@ -17,8 +17,10 @@ import numbers
 import threading
 from typing import Iterable, Mapping, Sequence
 
+import casadi as ca
 import numpy as np
 
+from . import compiled
 from . import pseudo_arclength as pal
 from .branch import Branch, SpecialPoint
 from .errors import ConvergenceError, NoSolution, OptionError, ParameterError
@@ -26,7 +28,7 @@ from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
-from .problems.base import CHUNK
+from .problems.base import CHUNK, _Batched
 from .problems.segments import doubling_error
 from .summary import hermite_extrema
 from .system import System
@@ -302,6 +304,88 @@ def _work(system: System) -> int:
     return sum(pl.steps * (2 if pl.scheme == STIFF else 1) for pl in system.problem.plan)
 
 
+def _dense_minima(prob: Problem, U: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """The smallest interior value of every watch (surfaces, conditions) inside every
+    segment at the dense orbit samples, per point (rows of ``U``, ``P``): negative where the
+    orbit crosses a surface inside a segment (a virtual point).  Only the dense watch values
+    are evaluated (a pruned twin of the point data, compiled like it)."""
+    npts = len(U)
+    if not prob.watches:
+        return np.ones(npts)
+    fns = prob.__dict__.get("_dense_watch")
+    if fns is None:
+        pd = prob.pointdata
+
+        def build() -> ca.Function:
+            ins = pd.sx_in()
+            # (an empty second output: a mapped function of two outputs returns a list)
+            return ca.Function(pd.name() + "_H", ins, [pd.call(ins)[pd.index_out("H")],
+                                                        ca.SX(0, 1)], ["u", "p"], ["H", "none"])
+        fns = prob._dense_watch = {"fn": compiled.cached(build, *prob._identity(), "pointdata:H",
+                                                         name=pd.name() + "_H")}
+    out = []
+    for a0 in range(0, npts, 4 * CHUNK):       # memory bounded on long branches
+        b0 = min(npts, a0 + 4 * CHUNK)
+        # calls of CHUNK points, the rest in powers of two (as Problem.batch_pointdata)
+        parts, a = [], a0
+        while a < b0:
+            size = min(CHUNK, 1 << ((b0 - a).bit_length() - 1))
+            if size not in fns:
+                fns[size] = _Batched(fns["fn"].map(size))
+            parts.append(fns[size](U[a:a + size], P[a:a + size])[0])
+            a += size
+        H = parts[0] if len(parts) == 1 else np.hstack(parts)
+        out.append(prob.watch_minima(H, dense=True)[0].min(axis=0))
+    return np.concatenate(out)
+
+
+def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
+                rows=None) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """Summaries (segment times, error estimates, observables' extrema and start values),
+    stability and multipliers of the points ``rows`` (default: all) of ``U``, ``P``."""
+    with _LOCK:
+        if rows is not None:
+            U, P = U[rows], P[rows]
+        npts = len(U)
+        nobs = len(prob.observable_names)
+        hi, lo, start, stable, M, E = [], [], [], [], [], []
+        # point data in blocks, so that memory does not grow with the samples of long branches
+        for a in range(0, npts, 4 * CHUNK):
+            X, t, G, Gd, S, H, Ek = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK])
+            n = min(npts - a, 4 * CHUNK)
+            ncol = X.shape[1] // n
+            nS = S.shape[1] // n
+            # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
+            G3 = G.reshape(nobs, n, ncol)
+            Gd3 = Gd.reshape(nobs, n, ncol)
+            t3 = t.reshape(1, n, ncol)
+            h = np.full((nobs, n), -np.inf)
+            l = np.full((nobs, n), np.inf)
+            c = 0
+            for k in prob.segment_samples:
+                h_, l_ = hermite_extrema(t3[..., c:c + k], G3[..., c:c + k], Gd3[..., c:c + k])
+                h, l = np.maximum(h, h_), np.minimum(l, l_)
+                c += k
+            hi.append(h)
+            lo.append(l)
+            start.append(G3[:, :, 0])
+            st, mu = prob.stabilities(S.reshape(S.shape[0], n, nS).transpose(1, 0, 2))
+            stable.append(st)
+            M.append(mu)
+            E.append(Ek.reshape(Ek.shape[0], n))
+        hi, lo, start = np.hstack(hi), np.hstack(lo), np.hstack(start)
+        stable, M = np.concatenate(stable), np.vstack(M)
+        E = np.hstack(E)
+        summaries = dict(prob.scalar_columns(U))
+        for j, label in enumerate(prob.segment_labels):
+            summaries[f"error:{label}"] = E[j]
+        for j, name in enumerate(prob.observable_names):
+            summaries[f"{name}_max"] = hi[j]
+            summaries[f"{name}_min"] = lo[j]
+            summaries[f"{name}_start"] = start[j]
+        return summaries, stable, M
+
+
 def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     prob = system.problem
     model = system.model
@@ -310,49 +394,13 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     P = np.tile(system.p, (len(Y), 1))
     P[:, system.free_idx] = Y[:, system.n_u:]
     npts = len(Y)
-    nobs = len(prob.observable_names)
-    hi, lo, start, Hmin, stable, M, E = [], [], [], [], [], [], []
-    # point data in blocks, so that memory does not grow with the samples of long branches
-    for a in range(0, npts, 4 * CHUNK):
-        X, t, G, Gd, S, H, Ek = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK])
-        n = min(npts - a, 4 * CHUNK)
-        ncol = X.shape[1] // n
-        nS = S.shape[1] // n
-        # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
-        G3 = G.reshape(nobs, n, ncol)
-        Gd3 = Gd.reshape(nobs, n, ncol)
-        t3 = t.reshape(1, n, ncol)
-        h = np.full((nobs, n), -np.inf)
-        l = np.full((nobs, n), np.inf)
-        c = 0
-        for k in prob.segment_samples:
-            h_, l_ = hermite_extrema(t3[..., c:c + k], G3[..., c:c + k], Gd3[..., c:c + k])
-            h, l = np.maximum(h, h_), np.minimum(l, l_)
-            c += k
-        hi.append(h)
-        lo.append(l)
-        start.append(G3[:, :, 0])
-        st, mu = prob.stabilities(S.reshape(S.shape[0], n, nS).transpose(1, 0, 2))
-        stable.append(st)
-        M.append(mu)
-        # every watch (surfaces, conditions) inside every segment, at the dense samples
-        Hmin.append(prob.watch_minima(H, dense=True)[0].min(axis=0) if prob.watches else np.ones(n))
-        E.append(Ek.reshape(Ek.shape[0], n))
-    hi, lo, start = np.hstack(hi), np.hstack(lo), np.hstack(start)
-    stable, M, Hmin = np.concatenate(stable), np.vstack(M), np.concatenate(Hmin)
-    E = np.hstack(E)
+    # every watch (surfaces, conditions) inside every segment, at the dense samples
+    Hmin = _dense_minima(prob, U, P)
     stop_reason = tr.stop_reason
     # virtual points (a guard crossed inside a segment): keep the run around the seed
     bad = np.nonzero(Hmin < -1e-8)[0]
     first = int(bad[bad < seed].max()) + 1 if np.any(bad < seed) else 0
     keep = int(bad[bad >= seed].min()) if np.any(bad >= seed) else npts
-    summaries = dict(prob.scalar_columns(U))
-    for j, label in enumerate(prob.segment_labels):
-        summaries[f"error:{label}"] = E[j]
-    for j, name in enumerate(prob.observable_names):
-        summaries[f"{name}_max"] = hi[j]
-        summaries[f"{name}_min"] = lo[j]
-        summaries[f"{name}_start"] = start[j]
     labels = [""] * npts
     for ev in tr.events:
         labels[ev.index] = ev.label
@@ -362,13 +410,20 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
                        + ", ".join(f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx))
                        + "; " + stop_reason)
     sl = slice(first, keep)
+    Uk, Pk = U[sl].copy(), P[sl].copy()
+    if keep > first:
+        # the summaries, stability and multipliers are computed on first use (only the
+        # special points' summaries now): Branch.summaries, .stable, .multipliers
+        lazy, data = (lambda rows: _point_data(prob, Uk, Pk, rows)), (None, None, None)
+    else:
+        summaries, stable, M = _point_data(prob, U, P)
+        lazy, data = None, ({k: v[sl] for k, v in summaries.items()}, stable[sl], M[sl])
     b = Branch(model=model.name, variant=model.variant, object=prob.obj_name, kind=prob.kind,
                free=system.free, parameter_names=list(model.parameters),
                unknown_names=prob.unknown_names, P=P[sl], U=U[sl],
-               summaries={k: np.array(v[sl], float) for k, v in summaries.items()},
-               stable=stable[sl], multipliers=M[sl],
+               summaries=data[0], stable=data[1], multipliers=data[2],
                newton_iterations=tr.newton_iterations[sl], labels=labels[sl], special=[],
-               stop_reason=stop_reason, problem=prob)
+               stop_reason=stop_reason, problem=prob, pointdata=lazy)
     if any(pl != SegmentPlan(prob.opts.steps) for pl in prob.plan):
         # a refined integration: kept with the branch (and its files), so that a loaded
         # branch re-checks and draws its points with the plan they were computed with
