@@ -29,7 +29,7 @@ from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
 from .problems.base import CHUNK, _Batched
-from .problems.segments import doubling_error
+from .problems.segments import doubling_error, lower_bound_sx
 from .summary import hermite_extrema
 from .system import System
 
@@ -304,38 +304,66 @@ def _work(system: System) -> int:
     return sum(pl.steps * (2 if pl.scheme == STIFF else 1) for pl in system.problem.plan)
 
 
-def _dense_minima(prob: Problem, U: np.ndarray, P: np.ndarray) -> np.ndarray:
-    """The smallest interior value of every watch (surfaces, conditions) inside every
-    segment at the dense orbit samples, per point (rows of ``U``, ``P``): negative where the
-    orbit crosses a surface inside a segment (a virtual point).  Only the dense watch values
-    are evaluated (a pruned twin of the point data, compiled like it)."""
-    npts = len(U)
-    if not prob.watches:
-        return np.ones(npts)
+#: Below this lower bound of a watch at the dense samples the exact interior minimum is
+#: computed (a point is virtual where that is below -1e-8; the margin keeps every decision
+#: near the threshold on the exact minimum)
+_DENSE_BOUND = -0.5e-8
+
+
+def _dense_watch_function(prob: Problem) -> dict:
+    """The problem's dense watch values ``H`` (a pruned twin of its point data) and a lower
+    bound of each watch's interior minimum from them (:func:`lower_bound_sx`), as one
+    function (compiled like the point data), with its mapped twins by size."""
     fns = prob.__dict__.get("_dense_watch")
     if fns is None:
         pd = prob.pointdata
 
         def build() -> ca.Function:
             ins = pd.sx_in()
-            # (an empty second output: a mapped function of two outputs returns a list)
-            return ca.Function(pd.name() + "_H", ins, [pd.call(ins)[pd.index_out("H")],
-                                                        ca.SX(0, 1)], ["u", "p"], ["H", "none"])
-        fns = prob._dense_watch = {"fn": compiled.cached(build, *prob._identity(), "pointdata:H",
-                                                         name=pd.name() + "_H")}
+            H = pd.call(ins)[pd.index_out("H")]
+            bounds, c = [], 0
+            for w, n in zip(prob.watches, prob.dense_watch_nodes):
+                v, r, t = H[c:c + n].T, H[c + n:c + 2 * n].T, H[c + 2 * n:c + 3 * n].T
+                bounds.append(lower_bound_sx(t, v, r, w.own_exit))
+                c += 3 * n
+            return ca.Function(pd.name() + "_dense_watch", ins, [H, ca.vertcat(*bounds)],
+                               ["u", "p"], ["H", "bounds"])
+        # the key names what the function is made of (its builder's source is not hashed)
+        fns = prob._dense_watch = {"fn": compiled.cached(
+            build, *prob._identity(), "dense watch values and their lower bounds, v1",
+            name=pd.name() + "_dense_watch")}
+    return fns
+
+
+def _dense_minima(prob: Problem, U: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """A value per point (rows of ``U``, ``P``) that is below -1e-8 exactly where the
+    smallest interior value of a watch (surfaces, conditions) inside a segment at the dense
+    orbit samples is: a virtual point (the orbit crosses a surface inside a segment).
+    Exact minima are computed only where the watches' lower bounds come near zero."""
+    npts = len(U)
+    if not prob.watches:
+        return np.ones(npts)
+    fns = _dense_watch_function(prob)
     out = []
     for a0 in range(0, npts, 4 * CHUNK):       # memory bounded on long branches
         b0 = min(npts, a0 + 4 * CHUNK)
         # calls of CHUNK points, the rest in powers of two (as Problem.batch_pointdata)
-        parts, a = [], a0
+        Hs, Ls, a = [], [], a0
         while a < b0:
             size = min(CHUNK, 1 << ((b0 - a).bit_length() - 1))
             if size not in fns:
                 fns[size] = _Batched(fns["fn"].map(size))
-            parts.append(fns[size](U[a:a + size], P[a:a + size])[0])
+            H, L = fns[size](U[a:a + size], P[a:a + size])
+            Hs.append(H)
+            Ls.append(L)
             a += size
-        H = parts[0] if len(parts) == 1 else np.hstack(parts)
-        out.append(prob.watch_minima(H, dense=True)[0].min(axis=0))
+        L = Ls[0] if len(Ls) == 1 else np.hstack(Ls)
+        low = L.min(axis=0)
+        near = ~(low > _DENSE_BOUND)          # NaN too
+        if np.any(near):
+            H = Hs[0] if len(Hs) == 1 else np.hstack(Hs)
+            low[near] = prob.watch_minima(H[:, near], dense=True)[0].min(axis=0)
+        out.append(low)
     return np.concatenate(out)
 
 
