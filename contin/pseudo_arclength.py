@@ -245,12 +245,17 @@ def watch_values(system: System, X: np.ndarray) -> np.ndarray:
         return _NONE
     c = len(prob.segment_modes)
     lb = X[c:c + len(prob.watches)]
-    if lb.min() > 0:            # the kernel's lower bounds decide (NaN does not)
+    if all(v > 0 for v in lb.tolist()):     # the kernel's lower bounds decide (NaN does not)
         return lb
     return prob.watch_minima(X)[0]
 
 
 _NONE = np.zeros(0)
+
+
+def _sign(x: float) -> float:
+    """``np.sign`` of a Python float (NaN for NaN)."""
+    return 1.0 if x > 0 else -1.0 if x < 0 else 0.0 if x == 0 else math.nan
 
 
 def _inside(system: System, z: np.ndarray, bounds: list[tuple[float, float]]) -> int | None:
@@ -299,6 +304,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     Y, iters, events = partial.Y, partial.newton_iterations, partial.events
     mons = [M]
     watch = [watch_values(system, X)]
+    mon_prev, watch_prev = M.tolist(), watch[0].tolist()     # the last point's, as floats
     ds = opts.step
     y = y0
     monitors = system.monitors
@@ -317,7 +323,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         try:
             # the whole step (prediction, fused Newton iterations, new tangent) in one call;
             # a step that does not converge there is redone by Python Newton iterations
-            z, it, t_new, turn, moved, Mz, Xz, state, last = system.step(
+            z, it, t_new, turn, moved, Mz, Xz, state, last, zmax = system.step(
                 y, t, ds, opts.newton_tol, opts.max_newton)
             if state != 1:
                 y_pred = y + ds * t * s
@@ -336,6 +342,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 t_new = tangent(Jz, s, t)
                 turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
                 moved = np.linalg.norm((z - y_pred) / s)
+                zmax = float(np.max(np.abs(z / s)))
             if turn > opts.max_angle or moved > ds:
                 raise ConvergenceError(f"step left the branch (turn {turn:.3g} rad)")
         except ConvergenceError:
@@ -350,23 +357,23 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                         f"{prob.segment_labels[i]} above the tolerance {tol_err:g} at "
                         f"{where(system, z)}", refine_at=z)
         Wz = watch_values(system, Xz)
-        # special points between y and z, in order along the step
+        # special points between y and z, in order along the step (compared as Python
+        # floats: the same numbers, without numpy's per-scalar cost)
         found = []
-        for k, mon in enumerate(monitors):
-            a, b = mons[-1][k], Mz[k]
-            if a != 0 and np.sign(a) != np.sign(b):
+        mz, wz = Mz.tolist(), Wz.tolist()
+        for k, (a, b) in enumerate(zip(mon_prev, mz)):
+            if a != 0 and _sign(a) != _sign(b):
                 found.append((a / (a - b), "monitor", k))
-        for k in range(len(watches)):
-            a, b = watch[-1][k], Wz[k]
+        for k, (a, b) in enumerate(zip(watch_prev, wz)):
             if a > 0 and not b > 0:
-                found.append((a / (a - b) if np.isfinite(b) else 0.5, "watch", k))
-        for j in range(len(bounds)):
-            lo, hi = bounds[j]
-            v0, v1 = y[n_u + j], z[n_u + j]
+                found.append((a / (a - b) if math.isfinite(b) else 0.5, "watch", k))
+        for j, (lo, hi) in enumerate(bounds):
+            v0, v1 = float(y[n_u + j]), float(z[n_u + j])
             for bd in (lo, hi):
                 if (v0 - bd) * (v1 - bd) < 0 or (v1 == bd != v0):
                     found.append(((v0 - bd) / (v0 - v1), "bound", j))
-        found.sort()
+        if found:
+            found.sort()
         later.clear()
         for frac, what, k in found:
             z0 = y + frac * (z - y)
@@ -463,7 +470,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
             events.append(Event(idx, label, name, kind, terminal, msg))
             if terminal:
                 return done("terminal", f"{msg} at {where(system, zl)}")
-        if np.max(np.abs(z / s)) > 1e9:
+        if zmax > 1e9:
             return done("unbounded", f"unknowns grow without bound at {where(system, z)}")
         bad = system.admissible(z)
         if bad:
@@ -471,9 +478,12 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         Y.append(z)
         iters.append(it)
         mons.append(Mz)
-        events.extend(dataclasses.replace(e, index=len(Y) - 1) for e in later)
-        later.clear()
+        mon_prev = mz
+        if later:
+            events.extend(dataclasses.replace(e, index=len(Y) - 1) for e in later)
+            later.clear()
         watch.append(Wz)
+        watch_prev = wz
         X = Xz
         if it <= 3:
             ds = min(opts.max_step, ds * 1.5)

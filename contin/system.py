@@ -142,10 +142,10 @@ class System:
         tangent (from the last Jacobian, oriented along ``t``), the tangent's turn and the
         corrector's distance from the prediction.
 
-        Returns ``(z, iterations, t_new, turn, moved, M, X, state, last)``: ``state`` is 1
-        where the iterations converged, 0 where they did not (``z`` is then the last
+        Returns ``(z, iterations, t_new, turn, moved, M, X, state, last, zmax)``: ``state``
+        is 1 where the iterations converged, 0 where they did not (``z`` is then the last
         iterate and ``last`` the scaled size of its update, to go on from), -1 where they
-        gave non-finite numbers.
+        gave non-finite numbers; ``zmax`` is ``max |z / s|``.
         """
         if self._stepper is None:
             # one per problem and free-parameter set (building it costs more than a step)
@@ -157,14 +157,15 @@ class System:
         try:
             out = self._stepper(y, t, ds, self.scale, self.p, tol, max_iter)
         except RuntimeError:            # a singular bordered matrix: Python's iterations decide
-            return (y, 0, t, 0.0, 0.0, None, None, -1, np.inf)
-        it = int(out[1])
+            return (y, 0, t, 0.0, 0.0, None, None, -1, np.inf, np.inf)
+        head = out[:6].tolist()
+        it = int(head[1])
         self.evaluations += it
         d, m = self.dim, self._n_active
         o = 6 + 2 * d
-        state = 1 if out[0] > 0 else (0 if out[0] == 0 else -1)
-        return (out[6:6 + d], it, out[6 + d:o], out[3], out[4], out[o:o + m], out[o + m:],
-                state, out[5])
+        state = 1 if head[0] > 0 else (0 if head[0] == 0 else -1)
+        return (out[6:6 + d], it, out[6 + d:o], head[3], head[4], out[o:o + m], out[o + m:],
+                state, head[5], head[2])
 
     def _iteration_function(self) -> ca.Function:
         """``(z, y_pred, t, s, p) -> [z_new; |dz/s|_inf; kernel(z)]``: one Newton iteration on
@@ -227,8 +228,9 @@ class System:
         total = ca.sum1(ca.fabs(body))
         finite = total - total == 0
         state = ca.if_else(finite, ca.if_else(conv, 1, 0), -1)
+        zmax = ca.mmax(ca.fabs(z / s))
         return ca.Function("step", [y, t, ds, s, p, tol, kmax],
-                           [ca.densify(ca.vertcat(state, count, ca.MX(0), body, extra))])
+                           [ca.densify(ca.vertcat(state, count, zmax, body, extra))])
 
     def defect(self, y: np.ndarray) -> float:
         """How far ``y`` is from a solution, as the size of the smallest Newton update that
