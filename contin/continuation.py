@@ -44,11 +44,22 @@ SCAN = 8
 _PROBLEMS: dict[tuple, Problem] = {}
 
 
+_DEFAULTS: dict[type, object] = {}
+
+
+def _default(cls):
+    """``cls()`` of a frozen options class, made once (an integration's key is computed
+    once with it: looked up at every problem request)."""
+    if cls not in _DEFAULTS:
+        _DEFAULTS[cls] = cls()
+    return _DEFAULTS[cls]
+
+
 def problem(model: HybridModel, obj: str, integration: IntegrationOptions | None = None,
             plan: tuple[SegmentPlan, ...] | None = None) -> Problem:
     """The (cached) problem of object ``obj`` of ``model`` (with the segments integrated
     as ``plan`` says; default: ``integration.steps`` explicit steps each)."""
-    integration = integration or IntegrationOptions()
+    integration = integration or _default(IntegrationOptions)
     if not isinstance(obj, str) or obj not in model.objects:
         raise ParameterError(f"unknown object {obj!r} for model {model.name}; "
                              f"known: {', '.join(model.objects)}")
@@ -108,7 +119,7 @@ def _options(options, integration) -> tuple[ContinuationOptions, IntegrationOpti
         raise OptionError(f"options must be a ContinuationOptions, got {type(options).__name__}")
     if integration is not None and not isinstance(integration, IntegrationOptions):
         raise OptionError(f"integration must be an IntegrationOptions, got {type(integration).__name__}")
-    return options or ContinuationOptions(), integration
+    return options or _default(ContinuationOptions), integration
 
 
 def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Problem | None:
@@ -389,11 +400,21 @@ def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
             t3 = t.reshape(1, n, ncol)
             h = np.full((nobs, n), -np.inf)
             l = np.full((nobs, n), np.inf)
-            c = 0
-            for k in prob.segment_samples:
-                h_, l_ = hermite_extrema(t3[..., c:c + k], G3[..., c:c + k], Gd3[..., c:c + k])
-                h, l = np.maximum(h, h_), np.minimum(l, l_)
-                c += k
+            # segments of as many samples in one call (stacked on a first axis), combined
+            # in the segments' order
+            starts = np.cumsum([0] + list(prob.segment_samples))[:-1]
+            groups: dict[int, list[int]] = {}
+            for i, k in enumerate(prob.segment_samples):
+                groups.setdefault(k, []).append(i)
+            ext = {}
+            for k, segs in groups.items():
+                cut = [slice(starts[i], starts[i] + k) for i in segs]
+                h_, l_ = hermite_extrema(np.stack([t3[..., j] for j in cut]),
+                                         np.stack([G3[..., j] for j in cut]),
+                                         np.stack([Gd3[..., j] for j in cut]))
+                ext.update((i, (h_[q], l_[q])) for q, i in enumerate(segs))
+            for i in range(len(prob.segment_samples)):
+                h, l = np.maximum(h, ext[i][0]), np.minimum(l, ext[i][1])
             hi.append(h)
             lo.append(l)
             start.append(G3[:, :, 0])
@@ -674,7 +695,7 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
             # a look downwards from the same solution: the branch is made only if the
             # trace meets such a point (point data is most of a short branch's cost)
             system, y0 = starts[start]
-            final, tr = _run(system, y0, -1.0, [(stop, start)], options or ContinuationOptions())
+            final, tr = _run(system, y0, -1.0, [(stop, start)], options or _default(ContinuationOptions))
             if _was_interrupted(tr):
                 raise KeyboardInterrupt(tr.stop_reason)
             if not any(e.label == label if label else _is_default_label(e.label, e.kind)

@@ -269,6 +269,19 @@ def _inside(system: System, z: np.ndarray, bounds: list[tuple[float, float]]) ->
     return None
 
 
+def _start(system: System, y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Monitors, extra outputs and unoriented unit tangent at the start ``y0`` of a trace;
+    the last start of a system is kept, so that two traces from one point (both
+    directions, e.g. :func:`contin.continuation.locate`) evaluate it once."""
+    y0 = np.asarray(y0, float)
+    key = (y0.tobytes(), system.scale.tobytes())
+    memo = system.__dict__.get("_trace_start")
+    if memo is None or memo[0] != key:
+        _, J, M, _, X = system.evaluate(y0)
+        memo = system._trace_start = (key, M, X, tangent(J, system.scale, None))
+    return memo[1].copy(), memo[2].copy(), memo[3].copy()
+
+
 def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
            opts: ContinuationOptions, along: np.ndarray | None, partial: Trace) -> Trace:
     """Follow the branch through ``y0`` (a solution).
@@ -295,8 +308,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     prob = system.problem
     tol_err = prob.opts.tolerance
     n_seg = prob.n_errors
-    G, J, M, _, X = system.evaluate(y0)
-    t = tangent(J, s, None)
+    M, X, t = _start(system, y0)
     if along is not None:
         t = t if t @ along >= 0 else -t
     elif t[k0] * direction < 0 or (t[k0] == 0 and direction < 0):
