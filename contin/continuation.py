@@ -17,18 +17,21 @@ import numbers
 import threading
 from typing import Iterable, Mapping, Sequence
 
+import casadi as ca
 import numpy as np
 
+from . import compiled
 from . import pseudo_arclength as pal
 from .branch import Branch, SpecialPoint
 from .errors import ConvergenceError, NoSolution, OptionError, ParameterError
 from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan
+from .mesh import equidistributed, merged
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
-from .problems.base import CHUNK
-from .mesh import equidistributed, merged
-from .problems.segments import doubling_error, segment_profile, step_decay_rates
+
+from .problems.base import CHUNK, _Batched
+from .problems.segments import doubling_error, lower_bound_sx, segment_profile, step_decay_rates
 from .summary import hermite_extrema
 from .system import System
 
@@ -43,11 +46,22 @@ SCAN = 8
 _PROBLEMS: dict[tuple, Problem] = {}
 
 
+_DEFAULTS: dict[type, object] = {}
+
+
+def _default(cls):
+    """``cls()`` of a frozen options class, made once (an integration's key is computed
+    once with it: looked up at every problem request)."""
+    if cls not in _DEFAULTS:
+        _DEFAULTS[cls] = cls()
+    return _DEFAULTS[cls]
+
+
 def problem(model: HybridModel, obj: str, integration: IntegrationOptions | None = None,
             plan: tuple[SegmentPlan, ...] | None = None) -> Problem:
     """The (cached) problem of object ``obj`` of ``model`` (with the segments integrated
     as ``plan`` says; default: ``integration.steps`` explicit steps each)."""
-    integration = integration or IntegrationOptions()
+    integration = integration or _default(IntegrationOptions)
     if not isinstance(obj, str) or obj not in model.objects:
         raise ParameterError(f"unknown object {obj!r} for model {model.name}; "
                              f"known: {', '.join(model.objects)}")
@@ -107,7 +121,7 @@ def _options(options, integration) -> tuple[ContinuationOptions, IntegrationOpti
         raise OptionError(f"options must be a ContinuationOptions, got {type(options).__name__}")
     if integration is not None and not isinstance(integration, IntegrationOptions):
         raise OptionError(f"integration must be an IntegrationOptions, got {type(integration).__name__}")
-    return options or ContinuationOptions(), integration
+    return options or _default(ContinuationOptions), integration
 
 
 def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Problem | None:
@@ -365,6 +379,126 @@ def _finest(*systems: System) -> System:
     return new
 
 
+#: Below this lower bound of a watch at the dense samples the exact interior minimum is
+#: computed (a point is virtual where that is below -1e-8; the margin keeps every decision
+#: near the threshold on the exact minimum)
+_DENSE_BOUND = -0.5e-8
+
+
+def _dense_watch_function(prob: Problem) -> dict:
+    """The problem's dense watch values ``H`` (a pruned twin of its point data) and a lower
+    bound of each watch's interior minimum from them (:func:`lower_bound_sx`), as one
+    function (compiled like the point data), with its mapped twins by size."""
+    fns = prob.__dict__.get("_dense_watch")
+    if fns is None:
+        pd = prob.pointdata
+
+        def build() -> ca.Function:
+            ins = pd.sx_in()
+            H = pd.call(ins)[pd.index_out("H")]
+            bounds, c = [], 0
+            for w, n in zip(prob.watches, prob.dense_watch_nodes):
+                v, r, t = H[c:c + n].T, H[c + n:c + 2 * n].T, H[c + 2 * n:c + 3 * n].T
+                bounds.append(lower_bound_sx(t, v, r, w.own_exit))
+                c += 3 * n
+            return ca.Function(pd.name() + "_dense_watch", ins, [H, ca.vertcat(*bounds)],
+                               ["u", "p"], ["H", "bounds"])
+        # the key names what the function is made of (its builder's source is not hashed)
+        fns = prob._dense_watch = {"fn": compiled.cached(
+            build, *prob._identity(), "dense watch values and their lower bounds, v1",
+            name=pd.name() + "_dense_watch")}
+    return fns
+
+
+def _dense_minima(prob: Problem, U: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """A value per point (rows of ``U``, ``P``) that is below -1e-8 exactly where the
+    smallest interior value of a watch (surfaces, conditions) inside a segment at the dense
+    orbit samples is: a virtual point (the orbit crosses a surface inside a segment).
+    Exact minima are computed only where the watches' lower bounds come near zero."""
+    npts = len(U)
+    if not prob.watches:
+        return np.ones(npts)
+    fns = _dense_watch_function(prob)
+    out = []
+    for a0 in range(0, npts, 4 * CHUNK):       # memory bounded on long branches
+        b0 = min(npts, a0 + 4 * CHUNK)
+        # calls of CHUNK points, the rest in powers of two (as Problem.batch_pointdata)
+        Hs, Ls, a = [], [], a0
+        while a < b0:
+            size = min(CHUNK, 1 << ((b0 - a).bit_length() - 1))
+            if size not in fns:
+                fns[size] = _Batched(fns["fn"].map(size))
+            H, L = fns[size](U[a:a + size], P[a:a + size])
+            Hs.append(H)
+            Ls.append(L)
+            a += size
+        L = Ls[0] if len(Ls) == 1 else np.hstack(Ls)
+        low = L.min(axis=0)
+        near = ~(low > _DENSE_BOUND)          # NaN too
+        if np.any(near):
+            H = Hs[0] if len(Hs) == 1 else np.hstack(Hs)
+            low[near] = prob.watch_minima(H[:, near], dense=True)[0].min(axis=0)
+        out.append(low)
+    return np.concatenate(out)
+
+
+def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
+                rows=None) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """Summaries (segment times, error estimates, observables' extrema and start values),
+    stability and multipliers of the points ``rows`` (default: all) of ``U``, ``P``."""
+    with _LOCK:
+        if rows is not None:
+            U, P = U[rows], P[rows]
+        npts = len(U)
+        nobs = len(prob.observable_names)
+        hi, lo, start, stable, M, E = [], [], [], [], [], []
+        # point data in blocks, so that memory does not grow with the samples of long branches
+        for a in range(0, npts, 4 * CHUNK):
+            X, t, G, Gd, S, H, Ek = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK])
+            n = min(npts - a, 4 * CHUNK)
+            ncol = X.shape[1] // n
+            nS = S.shape[1] // n
+            # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
+            G3 = G.reshape(nobs, n, ncol)
+            Gd3 = Gd.reshape(nobs, n, ncol)
+            t3 = t.reshape(1, n, ncol)
+            h = np.full((nobs, n), -np.inf)
+            l = np.full((nobs, n), np.inf)
+            # segments of as many samples in one call (stacked on a first axis), combined
+            # in the segments' order
+            starts = np.cumsum([0] + list(prob.segment_samples))[:-1]
+            groups: dict[int, list[int]] = {}
+            for i, k in enumerate(prob.segment_samples):
+                groups.setdefault(k, []).append(i)
+            ext = {}
+            for k, segs in groups.items():
+                cut = [slice(starts[i], starts[i] + k) for i in segs]
+                h_, l_ = hermite_extrema(np.stack([t3[..., j] for j in cut]),
+                                         np.stack([G3[..., j] for j in cut]),
+                                         np.stack([Gd3[..., j] for j in cut]))
+                ext.update((i, (h_[q], l_[q])) for q, i in enumerate(segs))
+            for i in range(len(prob.segment_samples)):
+                h, l = np.maximum(h, ext[i][0]), np.minimum(l, ext[i][1])
+            hi.append(h)
+            lo.append(l)
+            start.append(G3[:, :, 0])
+            st, mu = prob.stabilities(S.reshape(S.shape[0], n, nS).transpose(1, 0, 2))
+            stable.append(st)
+            M.append(mu)
+            E.append(Ek.reshape(Ek.shape[0], n))
+        hi, lo, start = np.hstack(hi), np.hstack(lo), np.hstack(start)
+        stable, M = np.concatenate(stable), np.vstack(M)
+        E = np.hstack(E)
+        summaries = dict(prob.scalar_columns(U))
+        for j, label in enumerate(prob.segment_labels):
+            summaries[f"error:{label}"] = E[j]
+        for j, name in enumerate(prob.observable_names):
+            summaries[f"{name}_max"] = hi[j]
+            summaries[f"{name}_min"] = lo[j]
+            summaries[f"{name}_start"] = start[j]
+        return summaries, stable, M
+
+
 def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     prob = system.problem
     model = system.model
@@ -373,49 +507,13 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     P = np.tile(system.p, (len(Y), 1))
     P[:, system.free_idx] = Y[:, system.n_u:]
     npts = len(Y)
-    nobs = len(prob.observable_names)
-    hi, lo, start, Hmin, stable, M, E = [], [], [], [], [], [], []
-    # point data in blocks, so that memory does not grow with the samples of long branches
-    for a in range(0, npts, 4 * CHUNK):
-        X, t, G, Gd, S, H, Ek = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK])
-        n = min(npts - a, 4 * CHUNK)
-        ncol = X.shape[1] // n
-        nS = S.shape[1] // n
-        # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
-        G3 = G.reshape(nobs, n, ncol)
-        Gd3 = Gd.reshape(nobs, n, ncol)
-        t3 = t.reshape(1, n, ncol)
-        h = np.full((nobs, n), -np.inf)
-        l = np.full((nobs, n), np.inf)
-        c = 0
-        for k in prob.segment_samples:
-            h_, l_ = hermite_extrema(t3[..., c:c + k], G3[..., c:c + k], Gd3[..., c:c + k])
-            h, l = np.maximum(h, h_), np.minimum(l, l_)
-            c += k
-        hi.append(h)
-        lo.append(l)
-        start.append(G3[:, :, 0])
-        st, mu = prob.stabilities(S.reshape(S.shape[0], n, nS).transpose(1, 0, 2))
-        stable.append(st)
-        M.append(mu)
-        # every watch (surfaces, conditions) inside every segment, at the dense samples
-        Hmin.append(prob.watch_minima(H, dense=True)[0].min(axis=0) if prob.watches else np.ones(n))
-        E.append(Ek.reshape(Ek.shape[0], n))
-    hi, lo, start = np.hstack(hi), np.hstack(lo), np.hstack(start)
-    stable, M, Hmin = np.concatenate(stable), np.vstack(M), np.concatenate(Hmin)
-    E = np.hstack(E)
+    # every watch (surfaces, conditions) inside every segment, at the dense samples
+    Hmin = _dense_minima(prob, U, P)
     stop_reason = tr.stop_reason
     # virtual points (a guard crossed inside a segment): keep the run around the seed
     bad = np.nonzero(Hmin < -1e-8)[0]
     first = int(bad[bad < seed].max()) + 1 if np.any(bad < seed) else 0
     keep = int(bad[bad >= seed].min()) if np.any(bad >= seed) else npts
-    summaries = dict(prob.scalar_columns(U))
-    for j, label in enumerate(prob.segment_labels):
-        summaries[f"error:{label}"] = E[j]
-    for j, name in enumerate(prob.observable_names):
-        summaries[f"{name}_max"] = hi[j]
-        summaries[f"{name}_min"] = lo[j]
-        summaries[f"{name}_start"] = start[j]
     labels = [""] * npts
     for ev in tr.events:
         labels[ev.index] = ev.label
@@ -425,13 +523,20 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
                        + ", ".join(f"{n}={p[i]:.10g}" for n, i in zip(system.free, system.free_idx))
                        + "; " + stop_reason)
     sl = slice(first, keep)
+    Uk, Pk = U[sl].copy(), P[sl].copy()
+    if keep > first:
+        # the summaries, stability and multipliers are computed on first use (only the
+        # special points' summaries now): Branch.summaries, .stable, .multipliers
+        lazy, data = (lambda rows: _point_data(prob, Uk, Pk, rows)), (None, None, None)
+    else:
+        summaries, stable, M = _point_data(prob, U, P)
+        lazy, data = None, ({k: v[sl] for k, v in summaries.items()}, stable[sl], M[sl])
     b = Branch(model=model.name, variant=model.variant, object=prob.obj_name, kind=prob.kind,
                free=system.free, parameter_names=list(model.parameters),
                unknown_names=prob.unknown_names, P=P[sl], U=U[sl],
-               summaries={k: np.array(v[sl], float) for k, v in summaries.items()},
-               stable=stable[sl], multipliers=M[sl],
+               summaries=data[0], stable=data[1], multipliers=data[2],
                newton_iterations=tr.newton_iterations[sl], labels=labels[sl], special=[],
-               stop_reason=stop_reason, problem=prob)
+               stop_reason=stop_reason, problem=prob, pointdata=lazy)
     if any(pl != SegmentPlan(prob.opts.steps) for pl in prob.plan):
         # a refined integration: kept with the branch (and its files), so that a loaded
         # branch re-checks and draws its points with the plan they were computed with
@@ -654,7 +759,7 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
             # a look downwards from the same solution: the branch is made only if the
             # trace meets such a point (point data is most of a short branch's cost)
             system, y0 = starts[start]
-            final, tr = _run(system, y0, -1.0, [(stop, start)], options or ContinuationOptions())
+            final, tr = _run(system, y0, -1.0, [(stop, start)], options or _default(ContinuationOptions))
             if _was_interrupted(tr):
                 raise KeyboardInterrupt(tr.stop_reason)
             if not any(e.label == label if label else _is_default_label(e.label, e.kind)

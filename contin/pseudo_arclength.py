@@ -245,12 +245,17 @@ def watch_values(system: System, X: np.ndarray) -> np.ndarray:
         return _NONE
     c = len(prob.segment_modes)
     lb = X[c:c + len(prob.watches)]
-    if lb.min() > 0:            # the kernel's lower bounds decide (NaN does not)
+    if all(v > 0 for v in lb.tolist()):     # the kernel's lower bounds decide (NaN does not)
         return lb
     return prob.watch_minima(X)[0]
 
 
 _NONE = np.zeros(0)
+
+
+def _sign(x: float) -> float:
+    """``np.sign`` of a Python float (NaN for NaN)."""
+    return 1.0 if x > 0 else -1.0 if x < 0 else 0.0 if x == 0 else math.nan
 
 
 def _inside(system: System, z: np.ndarray, bounds: list[tuple[float, float]]) -> int | None:
@@ -262,6 +267,19 @@ def _inside(system: System, z: np.ndarray, bounds: list[tuple[float, float]]) ->
         if v < lo - slack or v > hi + slack:
             return j
     return None
+
+
+def _start(system: System, y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Monitors, extra outputs and unoriented unit tangent at the start ``y0`` of a trace;
+    the last start of a system is kept, so that two traces from one point (both
+    directions, e.g. :func:`contin.continuation.locate`) evaluate it once."""
+    y0 = np.asarray(y0, float)
+    key = (y0.tobytes(), system.scale.tobytes())
+    memo = system.__dict__.get("_trace_start")
+    if memo is None or memo[0] != key:
+        _, J, M, _, X = system.evaluate(y0)
+        memo = system._trace_start = (key, M, X, tangent(J, system.scale, None))
+    return memo[1].copy(), memo[2].copy(), memo[3].copy()
 
 
 def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
@@ -290,8 +308,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     prob = system.problem
     tol_err = prob.opts.tolerance
     n_seg = prob.n_errors
-    G, J, M, _, X = system.evaluate(y0)
-    t = tangent(J, s, None)
+    M, X, t = _start(system, y0)
     if along is not None:
         t = t if t @ along >= 0 else -t
     elif t[k0] * direction < 0 or (t[k0] == 0 and direction < 0):
@@ -299,6 +316,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     Y, iters, events = partial.Y, partial.newton_iterations, partial.events
     mons = [M]
     watch = [watch_values(system, X)]
+    mon_prev, watch_prev = M.tolist(), watch[0].tolist()     # the last point's, as floats
     ds = opts.step
     y = y0
     monitors = system.monitors
@@ -317,7 +335,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         try:
             # the whole step (prediction, fused Newton iterations, new tangent) in one call;
             # a step that does not converge there is redone by Python Newton iterations
-            z, it, t_new, turn, moved, Mz, Xz, state, last = system.step(
+            z, it, t_new, turn, moved, Mz, Xz, state, last, zmax = system.step(
                 y, t, ds, opts.newton_tol, opts.max_newton)
             if state != 1:
                 y_pred = y + ds * t * s
@@ -336,6 +354,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 t_new = tangent(Jz, s, t)
                 turn = math.acos(max(-1.0, min(1.0, float(t_new @ t))))
                 moved = np.linalg.norm((z - y_pred) / s)
+                zmax = float(np.max(np.abs(z / s)))
             if turn > opts.max_angle or moved > ds:
                 raise ConvergenceError(f"step left the branch (turn {turn:.3g} rad)")
         except ConvergenceError:
@@ -350,23 +369,23 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                         f"{prob.segment_labels[i]} above the tolerance {tol_err:g} at "
                         f"{where(system, z)}", refine_at=z)
         Wz = watch_values(system, Xz)
-        # special points between y and z, in order along the step
+        # special points between y and z, in order along the step (compared as Python
+        # floats: the same numbers, without numpy's per-scalar cost)
         found = []
-        for k, mon in enumerate(monitors):
-            a, b = mons[-1][k], Mz[k]
-            if a != 0 and np.sign(a) != np.sign(b):
+        mz, wz = Mz.tolist(), Wz.tolist()
+        for k, (a, b) in enumerate(zip(mon_prev, mz)):
+            if a != 0 and _sign(a) != _sign(b):
                 found.append((a / (a - b), "monitor", k))
-        for k in range(len(watches)):
-            a, b = watch[-1][k], Wz[k]
+        for k, (a, b) in enumerate(zip(watch_prev, wz)):
             if a > 0 and not b > 0:
-                found.append((a / (a - b) if np.isfinite(b) else 0.5, "watch", k))
-        for j in range(len(bounds)):
-            lo, hi = bounds[j]
-            v0, v1 = y[n_u + j], z[n_u + j]
+                found.append((a / (a - b) if math.isfinite(b) else 0.5, "watch", k))
+        for j, (lo, hi) in enumerate(bounds):
+            v0, v1 = float(y[n_u + j]), float(z[n_u + j])
             for bd in (lo, hi):
                 if (v0 - bd) * (v1 - bd) < 0 or (v1 == bd != v0):
                     found.append(((v0 - bd) / (v0 - v1), "bound", j))
-        found.sort()
+        if found:
+            found.sort()
         later.clear()
         for frac, what, k in found:
             z0 = y + frac * (z - y)
@@ -463,7 +482,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
             events.append(Event(idx, label, name, kind, terminal, msg))
             if terminal:
                 return done("terminal", f"{msg} at {where(system, zl)}")
-        if np.max(np.abs(z / s)) > 1e9:
+        if zmax > 1e9:
             return done("unbounded", f"unknowns grow without bound at {where(system, z)}")
         bad = system.admissible(z)
         if bad:
@@ -471,9 +490,12 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         Y.append(z)
         iters.append(it)
         mons.append(Mz)
-        events.extend(dataclasses.replace(e, index=len(Y) - 1) for e in later)
-        later.clear()
+        mon_prev = mz
+        if later:
+            events.extend(dataclasses.replace(e, index=len(Y) - 1) for e in later)
+            later.clear()
         watch.append(Wz)
+        watch_prev = wz
         X = Xz
         if it <= 3:
             ds = min(opts.max_step, ds * 1.5)
