@@ -29,7 +29,6 @@ from .mesh import equidistributed, merged
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
-
 from .problems.base import CHUNK, _Batched
 from .problems.segments import doubling_error, lower_bound_sx, segment_profile, step_decay_rates
 from .summary import hermite_extrema

@@ -28,6 +28,8 @@ from .flow import SegmentPlan
 UNITS = 16
 #: how far one re-plan may shorten (REFINE) or lengthen (COARSEN) a step
 REFINE, COARSEN = 8.0, 2.0
+#: a plan counts as at least as fine as another where its steps are at most 1/SAME as long
+SAME = 0.95
 #: largest length ratio of neighbouring steps
 NEIGHBOUR = 2.0
 
@@ -99,10 +101,24 @@ def merged(a: SegmentPlan, b: SegmentPlan) -> SegmentPlan:
     mid = 0.5 * (cuts[:-1] + cuts[1:])
     ia = np.clip(np.searchsorted(ca_, mid, side="right") - 1, 0, len(ra) - 1)
     ib = np.clip(np.searchsorted(cb_, mid, side="right") - 1, 0, len(rb) - 1)
+    # one already as fine as the other (within the units' rounding): itself
+    if np.all(ra[ia] >= SAME * rb[ib]):
+        return a
+    if np.all(rb[ib] >= SAME * ra[ia]):
+        return b
     rho = np.maximum(ra[ia], rb[ib])
     K = np.concatenate([[0.0], np.cumsum(rho * np.diff(cuts))])
     steps = max(a.steps, b.steps, int(math.ceil(K[-1] - 1e-9)))
     nodes = np.interp(np.arange(steps + 1) * (K[-1] / steps), K, cuts)
-    lengths = np.diff(nodes)
+    # a step across a jump of the density would be as long as the coarse side's: split
+    # every step into as many parts as the shortest step required anywhere on it asks
+    need = 1.0 / rho
+    lengths = []
+    for t0, t1 in zip(nodes[:-1], nodes[1:]):
+        on = (cuts[1:] > t0 + 1e-15) & (cuts[:-1] < t1 - 1e-15)
+        k = max(1, int(math.ceil((t1 - t0) / np.min(need[on], initial=t1 - t0) - 1e-9)))
+        lengths += [(t1 - t0) / k] * k
+    lengths = np.array(lengths)
+    steps = len(lengths)
     units = np.maximum(1, np.rint(UNITS * lengths / np.min(lengths))).astype(int)
     return SegmentPlan(steps, a.scheme, tuple(int(u) for u in units))
