@@ -191,6 +191,98 @@ def extrapolated_midpoint_step(f: Field, x: ca.SX, h: ca.SX, p: ca.SX,
     return _tableau(rows, sequence)
 
 
+def sparse_solver(A: ca.SX) -> Callable[[ca.SX], ca.SX]:
+    """``b -> A^{-1} b`` from one factorisation of the square ``A``: a sparse Householder QR
+    on ``A``'s sparsity pattern, reused for every right-hand side.
+
+    The structure (the fill-in of ``V``, the Householder vectors, and of ``R``, an
+    approximate-minimum-degree column ordering and the row permutation) is CasADi's symbolic
+    analysis (``Sparsity.qr_sparse``, after T. Davis's CSparse); the numerical factorisation
+    follows CSparse's column-by-column algorithm, written here on ``SX`` scalars so that
+    only the pattern's nonzeros appear.  On a banded or otherwise sparse pattern (a chain's
+    block-tridiagonal ``I - h f_x``) a factorisation then costs about ``O(n)`` instructions
+    instead of the ``O(n^3)`` of a dense one (``ca.qr``: Gram-Schmidt, whose ``Q`` is dense
+    for any pattern); on a dense pattern about the same as the dense QR.
+
+    Householder QR is backward stable without pivoting for any nonsingular ``A`` (unlike an
+    elimination without pivoting).  Each reflection uses LAPACK's sign choice,
+    ``v = x + sign(x_0) |x| e_0``, which never cancels, so every branch of the sign's
+    ``if_else`` is a smooth function of the entries near any point where the column is not
+    zero: derivatives by AD are those of ``A^{-1} b`` everywhere, including ``A = I`` (a
+    zero step) and columns that vanish below the diagonal.  (``ca.qr_sparse`` itself uses
+    CSparse's positive-diagonal choice: its AD derivatives are wrong where a column vanishes
+    below a positive diagonal, e.g. at ``A = I``, and lose digits near there.)
+    """
+    n = A.shape[0]
+    sp = A.sparsity()
+    sp_v, sp_r, prinv, pc = sp.qr_sparse(True)
+    if sp_v.size1() != n or A.shape[1] != n:        # structurally singular: no sparse factors
+        return lambda b: ca.solve(A, b)
+    a_ci, a_row, nz_a = sp.colind(), sp.row(), A.nonzeros()
+    v_ci, v_row = sp_v.colind(), sp_v.row()
+    r_ci, r_row = sp_r.colind(), sp_r.row()
+    V: list = [None] * sp_v.nnz()
+    R: list = []
+    beta: list = [None] * n
+    x: list = [0] * n
+    for c in range(n):
+        col = pc[c]
+        for k in range(a_ci[col], a_ci[col + 1]):
+            x[prinv[a_row[k]]] = nz_a[k]
+        for k in range(r_ci[c], r_ci[c + 1]):       # apply the earlier reflections: R's column
+            r = r_row[k]
+            if r >= c:
+                break
+            vs = range(v_ci[r], v_ci[r + 1])
+            alpha = beta[r] * _dot([V[j] for j in vs], [x[v_row[j]] for j in vs])
+            for j in vs:
+                x[v_row[j]] = x[v_row[j]] - alpha * V[j]
+            R.append(x[r])
+            x[r] = 0
+        first = v_ci[c]
+        assert v_row[first] == c
+        for k in range(first, v_ci[c + 1]):
+            V[k] = x[v_row[k]]
+            x[v_row[k]] = 0
+        v0 = V[first]
+        s = ca.sqrt(v0 * v0 + _dot(V[first + 1: v_ci[c + 1]], V[first + 1: v_ci[c + 1]]))
+        sg = ca.if_else(v0 >= 0, 1, -1)
+        V[first] = v0 + sg * s
+        beta[c] = 1 / (s * (s + sg * v0))              # 2 / |v|^2
+        R.append(-sg * s)                              # H x = -sign(x_0) |x| e_0
+
+    def solve(b: ca.SX) -> ca.SX:
+        b = ca.SX(b)
+        w: list = [0] * n
+        for c in range(n):
+            w[prinv[c]] = b[c]
+        for c in range(n):                             # Q^T b
+            vs = range(v_ci[c], v_ci[c + 1])
+            alpha = beta[c] * _dot([V[j] for j in vs], [w[v_row[j]] for j in vs])
+            for j in vs:
+                w[v_row[j]] = w[v_row[j]] - alpha * V[j]
+        for c in range(n - 1, -1, -1):                 # R^{-1} (diagonal last in each column)
+            last = r_ci[c + 1] - 1
+            w[c] = w[c] / R[last]
+            for k in range(r_ci[c], last):
+                w[r_row[k]] = w[r_row[k]] - R[k] * w[c]
+        out: list = [0] * n
+        for c in range(n):
+            out[pc[c]] = w[c]
+        return ca.vertcat(*out)
+    return solve
+
+
+def _dot(a: list, b: list):
+    """Sum of products of SX scalars (structural zeros, Python 0, skipped)."""
+    terms = [p * q for p, q in zip(a, b) if not (_zero(p) or _zero(q))]
+    return ca.SX(0) if not terms else terms[0] if len(terms) == 1 else sum(terms[1:], terms[0])
+
+
+def _zero(e) -> bool:
+    return (isinstance(e, (int, float)) and e == 0) or (isinstance(e, ca.SX) and e.is_zero())
+
+
 def semi_implicit_step(f: Field, fx: Field, x: ca.SX, h: ca.SX, p: ca.SX,
                        sequence: Sequence[int]) -> tuple[ca.SX, ca.SX]:
     """One step of the linearly implicit (semi-implicit) midpoint rule of Bader and
@@ -205,11 +297,9 @@ def semi_implicit_step(f: Field, fx: Field, x: ca.SX, h: ca.SX, p: ca.SX,
         hn = h / n
         A = I - hn * J
         if n_x > 2:
-            # factored once per substep length (QR, as ca.solve does) for the n + 1 solves:
-            # about five times fewer instructions than a factorisation each at 8 to 32
-            # states (for two states a solve each is as cheap and kept as it was)
-            Q, R = ca.qr(A)
-            solve = lambda b, Q=Q, R=R: ca.solve(R, ca.mtimes(Q.T, b))
+            # factored once per substep length for the n + 1 solves, by sparse Householder
+            # QR on A's sparsity pattern (sparse_solver; stable without pivoting)
+            solve = sparse_solver(A)
         else:
             solve = lambda b, A=A: ca.solve(A, b)
         d = solve(hn * f(x, p))
