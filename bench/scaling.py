@@ -12,7 +12,8 @@ the model.
   no background compilation runs during the timings), and each is profiled (cProfile):
   kernel evaluations (the fused Newton corrector's CasADi call included), linear algebra,
   guess simulation, Python.  Variants (``CONTIN_BENCH_SCALING_VARIANTS``, default
-  ``explicit,default``): explicit steps throughout, the engine's own choice, and either flow
+  ``explicit,default``): explicit steps throughout, the engine's own choice, the
+  semi-implicit scheme throughout (``stiff``), and either flow
   form forced (``explicit-stepwise``, ``explicit-unrolled``); each row names the kernel's
   form (unrolled SX, call-node SX, composed MX) and times one kernel call at the last point.
   ``CONTIN_BENCH_CHILD_S`` and ``CONTIN_BENCH_SCALING_S`` bound a child and the section.
@@ -136,10 +137,12 @@ except Exception as e:
 """
 
 #: integration variants: the engine's own choice, explicit steps throughout (the stiffness
-#: switch moved out of reach: ``resolution`` near its upper limit), and either flow form forced
+#: switch moved out of reach: ``resolution`` near its upper limit), the semi-implicit scheme
+#: throughout (``resolution`` 1e-6: every segment with any decay is beyond it and its stable
+#: explicit steps beyond ``max_steps``), and either flow form forced
 #: (``IntegrationOptions.form``: "stepwise" composes one step function over the steps,
 #: "unrolled" inlines every step; the engine's choice is per flow, by ``flow.UNROLL_LIMIT``)
-VARIANTS = {"default": {}, "explicit": {"resolution": 99.0},
+VARIANTS = {"default": {}, "explicit": {"resolution": 99.0}, "stiff": {"resolution": 1e-6},
             "explicit-stepwise": {"resolution": 99.0, "form": "stepwise"},
             "explicit-unrolled": {"resolution": 99.0, "form": "unrolled"}}
 #: the variants a full run measures (the forced forms on request: CONTIN_BENCH_SCALING_VARIANTS)

@@ -17,12 +17,13 @@ import numbers
 import threading
 from typing import Iterable, Mapping, Sequence
 
+import casadi as ca
 import numpy as np
 
 from . import pseudo_arclength as pal
 from .branch import Branch, SpecialPoint
 from .errors import ConvergenceError, NoSolution, OptionError, ParameterError
-from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan
+from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan, _step_function, segment_flow
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
@@ -109,6 +110,65 @@ def _options(options, integration) -> tuple[ContinuationOptions, IntegrationOpti
     return options or ContinuationOptions(), integration
 
 
+#: instructions of one macro step per (model, mode, integration options, scheme)
+_STEP_COST: dict[tuple, int] = {}
+#: ``(x0, T, p) -> error estimate`` of one segment flow per (model, mode, options, plan)
+_ESTIMATES: dict[tuple, ca.Function] = {}
+
+
+def _step_cost(prob: Problem, mode: str, scheme: str) -> int:
+    """Instructions of one macro step of ``mode`` with ``scheme`` (the kernel's cost per
+    step and direction is about proportional to it, for either scheme)."""
+    model, opts = prob._built, prob.opts
+    key = (model.fingerprint(), mode, opts.key(), scheme)
+    if key not in _STEP_COST:
+        n, m = len(model.state_names), model.psym.shape[0]
+        f = model.vector_field(mode)
+        seq = opts.stiff_sequence if scheme == STIFF else opts.sequence
+        _STEP_COST[key] = _step_function(lambda x, q: f(x, q), n, m, seq, scheme).n_instructions()
+    return _STEP_COST[key]
+
+
+def _estimate(prob: Problem, i: int, plan: SegmentPlan, u: np.ndarray, p: np.ndarray) -> float:
+    """The error estimate segment ``i`` would have at ``(u, p)`` with ``plan``."""
+    model, opts, mode = prob._built, prob.opts, prob.segment_modes[i]
+    key = (model.fingerprint(), mode, opts.key(), plan)
+    if key not in _ESTIMATES:
+        f = model.vector_field(mode)
+        x0, T = ca.SX.sym("x0", len(model.state_names)), ca.SX.sym("T")
+        err = segment_flow(lambda x, q: f(x, q), x0, T, model.psym, opts, plan)[1]
+        _ESTIMATES[key] = ca.Function("estimate", [x0, T, model.psym], [err])
+    j = prob.segment_time_index[i]
+    x0 = u[j - len(prob.model.state_names): j]
+    return float(_ESTIMATES[key](x0, u[j], p))
+
+
+def _beyond_stability(prob: Problem, i: int, pl: SegmentPlan, z: float, u: np.ndarray,
+                      p: np.ndarray) -> SegmentPlan:
+    """The plan of explicit segment ``i`` whose step is beyond the explicit rule's stability
+    (``z``: step length times the fastest decay rate, above ``resolution``): the scheme
+    whose least cost is lower, by the steps each needs at least times the instructions of
+    its step function (the kernel's cost per step and direction is about proportional to
+    them).  Explicit: the steps that would be stable (``steps * z / resolution``).
+    Semi-implicit: the steps its own error estimate at ``(u, p)`` asks for by the
+    estimate's order (an underestimate where the fast modes are in neither the resolved
+    nor the stiff regime, so the choice leans to the semi-implicit scheme).  A segment
+    stable only beyond ``max_steps`` is semi-implicit."""
+    opts = prob.opts
+    stable = math.ceil(pl.steps * z / opts.resolution) if np.isfinite(z) else math.inf
+    stable = max(stable, math.ceil(1.5 * pl.steps))
+    if stable > opts.max_steps:
+        return SegmentPlan(pl.steps, STIFF)
+    stiff = SegmentPlan(pl.steps, STIFF)
+    e = _estimate(prob, i, stiff, u, p)
+    order = 2 * len(opts.stiff_sequence) - 2
+    grow = max(1.0, (e / (opts.tolerance / 8)) ** (1.0 / order)) if np.isfinite(e) else 8.0
+    mode = prob.segment_modes[i]
+    if stable * _step_cost(prob, mode, EXPLICIT) < pl.steps * grow * _step_cost(prob, mode, STIFF):
+        return SegmentPlan(int(stable), EXPLICIT)
+    return stiff
+
+
 def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Problem | None:
     """A problem whose segment plans meet the integration tolerance at ``(u, p)``
     (``X``: the kernel's extra outputs there), or None if ``prob`` already does.
@@ -116,7 +176,8 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
     A segment above the tolerance gets more steps, by the estimate's order
     (at least 1.5 times, at most 8 times as many); an explicit segment whose step is
     beyond the explicit rule's stability (``IntegrationOptions.resolution``) switches to
-    the semi-implicit scheme.  Raises NoSolution where a segment would need more than
+    the semi-implicit scheme, unless the explicit steps that would be stable cost less
+    (:func:`_beyond_stability`).  Raises NoSolution where a segment would need more than
     ``IntegrationOptions.max_steps``.
     """
     opts = prob.opts
@@ -137,7 +198,7 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
             continue
         pl = plans[i]
         if pl.scheme == EXPLICIT and not z[i] <= opts.resolution:
-            plans[i] = SegmentPlan(pl.steps, STIFF)
+            plans[i] = _beyond_stability(prob, i, pl, z[i], u, p)
             continue
         order = opts.order if pl.scheme == EXPLICIT else 2 * len(opts.stiff_sequence) - 2
         grow = (e / (opts.tolerance / 8)) ** (1.0 / order) if np.isfinite(e) else 8.0

@@ -131,3 +131,28 @@ def test_stiff_flow_of_the_chain_against_radau(N):
     assert np.max(np.abs(ref - dop)) / scale < 3e-12           # the two references agree
     error = np.max(np.abs(end - ref)) / scale
     assert error < opts.tolerance and error < est
+
+
+def test_planner_keeps_a_resolvable_chain_explicit():
+    """At the initial guess (12 steps per segment) the chain of N = 8 is beyond the
+    explicit rule's stability (step x decay rate about 4 > resolution 2), but explicit steps
+    twice as many are stable and cost less than the semi-implicit ones (its step has about
+    four times the instructions and needs as many steps): the planner stays explicit.  A
+    segment stable only beyond max_steps still goes semi-implicit."""
+    from contin import continuation
+    from contin.system import System
+    m = lumped_drillstring.model(N=8, Omega2=3.0)
+    prob = continuation.problem(m, "stick-slip")
+    u = prob.guess(dict(m.values))
+    system = System(prob, dict(m.values), ["Omega2"], ())
+    y0 = system.pack(u)
+    p = system.params(y0)
+    z = prob.stiffness(u, p)
+    assert np.all(z > prob.opts.resolution)
+    new = continuation.planned(prob, u, p, system.evaluate(y0)[4])
+    assert [pl.scheme for pl in new.plan] == ["explicit", "explicit"]
+    assert all(pl.steps >= 12 * zi / prob.opts.resolution for pl, zi in zip(new.plan, z))
+    tight = continuation.problem(m, "stick-slip", IntegrationOptions(max_steps=20))
+    system = System(tight, dict(m.values), ["Omega2"], ())
+    new = continuation.planned(tight, u, p, system.evaluate(y0)[4])
+    assert new.plan[0].scheme == STIFF
