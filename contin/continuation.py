@@ -170,6 +170,11 @@ def _beyond_stability(prob: Problem, i: int, pl: SegmentPlan, z: float, u: np.nd
     opts = prob.opts
     stable = math.ceil(z / (pl.largest * opts.resolution)) if np.isfinite(z) else math.inf
     stable = max(stable, math.ceil(1.5 * pl.steps))
+    explicit = SegmentPlan(int(stable), EXPLICIT) if np.isfinite(stable) else None
+    if pl.mesh is not None and explicit is not None:
+        # a mesh keeps its shape: every step split until the longest is stable
+        explicit = pl.refined(max(2, math.ceil(z / opts.resolution)))
+        stable = explicit.steps
     if stable > opts.max_steps:
         return SegmentPlan(pl.steps, STIFF, pl.mesh)
     stiff = SegmentPlan(pl.steps, STIFF, pl.mesh)
@@ -178,7 +183,7 @@ def _beyond_stability(prob: Problem, i: int, pl: SegmentPlan, z: float, u: np.nd
     grow = max(1.0, (e / (opts.tolerance / 8)) ** (1.0 / order)) if np.isfinite(e) else 8.0
     mode = prob.segment_modes[i]
     if stable * _step_cost(prob, mode, EXPLICIT) < pl.steps * grow * _step_cost(prob, mode, STIFF):
-        return SegmentPlan(int(stable), EXPLICIT)
+        return explicit
     return stiff
 
 
@@ -242,6 +247,12 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
                     new = mp
         if new is pl:
             new = pl.refined(2)
+        if pl.mesh is not None:
+            # a mesh that misses the tolerance: its successor is nowhere coarser (the error
+            # model that made it was wrong somewhere), and has more steps
+            new = merged(new, pl)
+            if new.steps <= pl.steps:
+                new = pl.refined(2)
         steps = new.steps
         if steps > opts.max_steps:
             if pl.scheme == EXPLICIT:
