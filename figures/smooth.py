@@ -8,16 +8,17 @@ stick-slip cycle meets the grazing orbit (Omega2* = 5.2262888049).  Two paths
 (docs/smooth-friction.md):
 
 * **A**, ``eps = vs^2``: contin's fold of cycles (``continuation.locate(...,
-  label="cycle-fold")``) for ``vs >= 0.256`` (``eps >= 0.0655``; integration tolerance 1e-9
-  below eps = 0.1, where the default 1e-11 needs more macro steps than the kernel can be
-  built with), scipy below;
-* **B**, ``eps = vs^2/25``: the regularisation much narrower than the weakening part, only
-  by scipy (eps from 0.0041 down to 1.2e-4: out of contin's reach today).
+  label="cycle-fold")``, object ``oscillation``) for ``vs >= 0.131`` (``eps >= 0.017``; the
+  planner's non-uniform step meshes carry the steep friction layers), scipy for all members;
+* **B**, ``eps = vs^2/25``: the regularisation much narrower than the weakening part; contin
+  for ``vs = 0.32, 0.2048`` (``eps = 0.0041, 0.0017``) with the object ``oscillation-creep``
+  (the creep phase as a segment of its own, so its boundary layers sit at segment ends),
+  scipy for all members (eps from 0.0041 down to 1.2e-4).
 
 The scipy reference (not contin): DOP853/LSODA on the smooth ODE, its own Poincare section
 ``w = Omega2`` upwards, the fold as the root in Omega2 of ``max_psi (P(psi) - psi)`` (two
 cycles while it is positive).  Its agreement with contin where both run is printed in the
-report (``member_check``).
+report (``member_checks``).
 
 ``python -m figures smooth`` writes ``smooth.png``; ``numbers`` feeds the report.
 """
@@ -34,7 +35,13 @@ from .cache import cached
 from .style import save
 
 #: vs of the members (geometric, ratio 1.25 for contin's, 1.5625 for scipy's)
-CONTIN_VS = (0.625, 0.5, 0.4, 0.32, 0.256)
+CONTIN_VS = (0.625, 0.5, 0.4, 0.32, 0.256, 0.2048, 0.131072)
+#: path B by contin (the object ``oscillation-creep``: the creep phase its own segment):
+#: (vs, where the search starts: below the fold, where the large oscillation exists)
+CONTIN_B = ((0.32, 7.0), (0.2048, 6.5))
+#: integration tolerance of the path-B members (the creep phase's steps are semi-implicit;
+#: the default 1e-11 costs about three times the steps)
+B_TOLERANCE = 1e-10
 QUICK_VS = (0.625, 0.5)
 SCIPY_VS = (0.32, 0.2048, 0.131072, 0.08388608, 0.0536870912)
 #: eps / vs^2 on the two paths
@@ -55,9 +62,23 @@ def contin_member(vs: float, q: float, conv: str, start: float, source: str) -> 
     from contin.models import drillstring_smooth
     eps = q * vs * vs
     m = drillstring_smooth.pendulum(conv, eps=eps, vs=vs, Omega2=start)
-    integ = IntegrationOptions(tolerance=1e-9) if eps < 0.1 else None
     sp = continuation.locate(m, "Omega2", label="cycle-fold", obj="oscillation",
-                             bounds=(start, 7.0), integration=integ)
+                             bounds=(start, 7.0))
+    return {"vs": vs, "eps": eps, "Omega2": sp.value, "psi": float(sp.u[0]),
+            "period": sp.summary["period"], "bit_speed_max": sp.summary["bit_speed_max"]}
+
+
+@cached
+def contin_creep_member(vs: float, q: float, start: float, tolerance: float, source: str) -> dict:
+    """contin's fold of cycles of ``oscillation-creep`` (the same orbit with its creep phase
+    as a segment of its own) at ``eps = q vs^2``, physical convention, sought upwards from
+    ``Omega2 = start``."""
+    from contin import IntegrationOptions, continuation
+    from contin.models import drillstring_smooth
+    eps = q * vs * vs
+    m = drillstring_smooth.pendulum("physical", eps=eps, vs=vs, Omega2=start)
+    sp = continuation.locate(m, "Omega2", label="cycle-fold", obj="oscillation-creep",
+                             bounds=(start, 9.0), integration=IntegrationOptions(tolerance=tolerance))
     return {"vs": vs, "eps": eps, "Omega2": sp.value, "psi": float(sp.u[0]),
             "period": sp.summary["period"], "bit_speed_max": sp.summary["bit_speed_max"]}
 
@@ -154,7 +175,7 @@ def scipy_path(q: float, vss: tuple, guess: tuple, source: str) -> list[dict]:
 #: the computations' source: part of every cache key (figures.cache hashes contin/, models/
 #: and data.py, not this file); the drawing and the report text may change without it
 SOURCE = hashlib.sha256("".join(
-    [inspect.getsource(f) for f in (contin_member, coulomb, hopf_member, _first_return, _scipy_fold,
+    [inspect.getsource(f) for f in (contin_member, contin_creep_member, coulomb, hopf_member, _first_return, _scipy_fold,
                                     scipy_path)] + [repr(BASE)]).encode()).hexdigest()[:16]
 
 
@@ -205,9 +226,13 @@ def numbers(quick: bool = False) -> dict:
     if not quick:
         for name, q in PATHS.items():
             N[f"scipy_{name}"] = scipy_path(q, SCIPY_VS, GUESS[name], SOURCE)
-        # where contin and scipy both run: vs = 0.32 on path A
-        c = next(m for m in N["contin_A"] if m["vs"] == SCIPY_VS[0])
-        N["member_check"] = {"vs": SCIPY_VS[0], "contin": c["Omega2"], "scipy": N["scipy_A"][0]["Omega2"]}
+        N["contin_B"] = [contin_creep_member(vs, PATHS["B"], start, B_TOLERANCE, SOURCE)
+                         for vs, start in CONTIN_B]
+        # where contin and scipy both run
+        N["member_checks"] = [
+            {"path": name, "vs": c["vs"], "contin": c["Omega2"], "scipy": sc["Omega2"]}
+            for name in PATHS for c in N[f"contin_{name}"] for sc in N[f"scipy_{name}"]
+            if c["vs"] == sc["vs"]]
         for name in PATHS:
             ms = N[f"scipy_{name}"]
             N[f"aitken_{name}"] = aitken([m["Omega2"] for m in ms][-3:])
@@ -232,6 +257,7 @@ def smooth_figure(ctx) -> list[str]:
             fontsize=8, ha="left", va="bottom")
     series = [("contin_A", "o", "#1d4f91", True, r"A: $\varepsilon = v_s^2$, contin"),
               ("scipy_A", "o", "#1d4f91", False, r"A: $\varepsilon = v_s^2$, scipy"),
+              ("contin_B", "s", "#c8372d", True, r"B: $\varepsilon = v_s^2/25$, contin"),
               ("scipy_B", "s", "#c8372d", False, r"B: $\varepsilon = v_s^2/25$, scipy")]
     for key, mk, col, filled, lab in series:
         if key not in N:
@@ -300,8 +326,9 @@ def report_lines(ctx, image: str | None = None) -> list[str]:
           f"{f(N['printed_check']['physical'])}):\n",
           "| path | vs | eps | source | Omega2 (fold of cycles) | - Omega2* | period - Coulomb | max speed - Coulomb |",
           "|---|---|---|---|---|---|---|---|"]
-    rows = [("A", "contin", m) for m in N["contin_A"]]
+    rows = []
     for name in PATHS:
+        rows += [(name, "contin", m) for m in N.get(f"contin_{name}", [])]
         rows += [(name, "scipy", m) for m in N.get(f"scipy_{name}", [])]
     for name, src, m in rows:
         r.append(f"| {name} | {m['vs']:.6g} | {m['eps']:.4g} | {src} | {f(m['Omega2'])} | "
@@ -310,11 +337,13 @@ def report_lines(ctx, image: str | None = None) -> list[str]:
     r.append("")
     r.append("Hopf points on path A, contin / root of c1 + Tb'(Omega2) = 0: " +
              ", ".join(f"vs = {vs:g}: {f(h, 12)} / {f(z, 12)}" for vs, h, z in N["hopf_A"]) + ".")
-    if "member_check" in N:
-        c = N["member_check"]
+    if "member_checks" in N:
         A, B = ([m["Omega2"] for m in N[f"scipy_{k}"]] for k in ("A", "B"))
-        r.append(f"contin against scipy at vs = {c['vs']:g} (path A): {f(c['contin'], 12)} / "
-                 f"{f(c['scipy'], 12)}.")
+        r.append("contin against scipy where both run: " + "; ".join(
+            f"path {c['path']}, vs = {c['vs']:g}: {f(c['contin'], 12)} / {f(c['scipy'], 12)} "
+            f"({c['contin'] - c['scipy']:+.1e})" for c in N["member_checks"]) +
+            f". Path B by contin with the object `oscillation-creep` (the creep phase, bit speed below "
+            f"3 eps, a segment of its own) at integration tolerance {B_TOLERANCE:g}.")
         r.append("")
         r.append("Observed local orders in vs of the distances, ln(d_i/d_i+1)/ln(vs_i/vs_i+1), between successive "
                  "scipy members: " + "; ".join(

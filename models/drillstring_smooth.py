@@ -32,7 +32,14 @@ point is near ``Omega2 = vs ln((Tbs - Tbd)/(c1 vs))`` (physical values).
 
 The periodic orbit (object ``oscillation``, declared once the engine has Poincare
 sections): one segment of ``slip`` from the section ``w = Omega2`` (bit speed rising
-through the table speed, ``direction=+1``) back to it.
+through the table speed, ``direction=+1``) back to it.  Object ``oscillation-creep``: the same
+orbit as three segments, its creep phase (bit speed below ``CREEP * eps``, the smooth law's
+stick) one of them, between the sections ``creep_in`` (``w = CREEP eps`` falling) and
+``creep_out`` (rising).  The steep boundary layers where the bit enters and leaves the creep
+then sit at segment ends, where the segments' step meshes keep them as the parameters move:
+the object for small ``eps`` (``docs/smooth-friction.md``; multipliers tested, so its fold of
+cycles is detected).  It exists while the orbit's slowest bit speed is below ``CREEP * eps``
+(on the unstable cycle, past the fold of cycles, the creep segment vanishes).
 """
 from __future__ import annotations
 

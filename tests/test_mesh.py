@@ -99,7 +99,7 @@ def test_merged_plan_is_as_fine_as_both():
     assert merged(SegmentPlan(12, STIFF), SegmentPlan(20)) == SegmentPlan(12, STIFF)
 
 
-def test_planner_mesh_on_a_steep_friction_law_against_radau():
+def test_planner_mesh_on_a_steep_friction_law_against_radau(tmp_path):
     """drillstring-smooth at eps = 0.0655, vs = 0.256 (path A of docs/smooth-friction.md):
     with equal steps the default tolerance needed more than 768 macro steps; the planner's
     mesh meets it with far fewer, and the cycle found returns onto itself under scipy's
@@ -123,3 +123,13 @@ def test_planner_mesh_on_a_steep_friction_law_against_radau():
         phi0, w0, T = b.U[i]
         r = solve_ivp(f, (0, T), [phi0, w0], method="Radau", rtol=1e-13, atol=1e-13)
         assert np.max(np.abs(r.y[:, -1] - [phi0, w0])) < 1e-9
+    # the branch's files keep the mesh: a loaded branch re-checks its points with it (and a
+    # point moved off the solution is refused under it)
+    for ext in ("json", "csv"):
+        b.save(tmp_path / f"s.{ext}")
+        c = Branch.load(tmp_path / f"s.{ext}", model=m)
+        assert c.meta["plan"] == b.meta["plan"]
+        assert c.orbit(len(c) - 1, model=m)
+    c.U[-1, 0] *= 1 + 1e-4
+    with pytest.raises(FileFormatError, match="residual"):
+        c.orbit(len(c) - 1, model=m)

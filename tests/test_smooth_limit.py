@@ -206,3 +206,29 @@ def test_the_figures_extrapolations_are_exact_on_their_forms():
     assert smooth.aitken([G(v) for v in vs]) == pytest.approx(5.2, abs=1e-12)
     ms = [{"vs": v, "Omega2": G(v)} for v in vs]
     assert smooth.orders(ms, "Omega2", {"Omega2": 5.2}) == pytest.approx([0.75, 0.75], abs=1e-12)
+
+
+def test_path_b_fold_of_cycles_by_contin_against_the_existence_bracket():
+    """Path B (eps = vs^2/25) at vs = 0.32, eps = 0.004096: the friction law's tanh step is
+    1e-3 of the slip speeds wide, its creep phase stiff.  contin's fold of cycles of the
+    ``oscillation-creep`` object (the creep phase, bit speed below 3 eps, a segment of its
+    own; its steps meshed by the planner) at integration tolerance 1e-10 lies inside the
+    brute-force bracket: just below it the return map (scipy, written out here) still has
+    two fixed points (max (P(psi) - psi) > 0), just above it none; and the fold cycle's
+    period is the scipy return time from contin's start state."""
+    from contin import IntegrationOptions
+    vs = 0.32
+    eps = vs * vs / 25
+    m = drillstring_smooth.pendulum("physical", eps=eps, vs=vs, Omega2=7.0)
+    sp = continuation.locate(m, "Omega2", label="cycle-fold", obj="oscillation-creep",
+                             bounds=(7.0, 9.0), integration=IntegrationOptions(tolerance=1e-10))
+    assert sp.label == "cycle-fold"
+    om, psi = sp.value, sp.u[0]
+    delta = 2e-8
+    below, _ = _excess(om - delta, eps, vs, psi - 0.05, psi + 0.05)
+    above, _ = _excess(om + delta, eps, vs, psi - 0.05, psi + 0.05)
+    assert below > 0 > above
+    _, period, _ = _return(om, eps, vs, psi)
+    assert sp.summary["period"] == pytest.approx(period, abs=1e-6)
+    # the Coulomb fold lies below it (path B approaches from above)
+    assert om > coulomb_fold()["Omega2"]
