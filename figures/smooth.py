@@ -255,23 +255,25 @@ def smooth_figure(ctx) -> list[str]:
     ax.axhline(ref["Omega2"], color="k", lw=1.0, ls=":")
     ax.text(0.2, ref["Omega2"] + 0.04, rf"Coulomb fold $\Omega_2^*$ = {ref['Omega2']:.6f}",
             fontsize=8, ha="left", va="bottom")
-    series = [("contin_A", "o", "#1d4f91", True, r"A: $\varepsilon = v_s^2$, contin"),
-              ("scipy_A", "o", "#1d4f91", False, r"A: $\varepsilon = v_s^2$, scipy"),
-              ("contin_B", "s", "#c8372d", True, r"B: $\varepsilon = v_s^2/25$, contin"),
-              ("scipy_B", "s", "#c8372d", False, r"B: $\varepsilon = v_s^2/25$, scipy")]
+    # scipy's hollow markers first, contin's smaller filled ones on top (both show where
+    # both run)
+    series = [("scipy_A", "o", "#1d4f91", False, r"A: $\varepsilon = v_s^2$, scipy"),
+              ("contin_A", "o", "#1d4f91", True, r"A: $\varepsilon = v_s^2$, contin"),
+              ("scipy_B", "s", "#c8372d", False, r"B: $\varepsilon = v_s^2/25$, scipy"),
+              ("contin_B", "s", "#c8372d", True, r"B: $\varepsilon = v_s^2/25$, contin")]
     for key, mk, col, filled, lab in series:
         if key not in N:
             continue
         ms = N[key]
         vs = [m["vs"] for m in ms]
         ax.plot(vs, [m["Omega2"] for m in ms], marker=mk, color=col, ls="-", lw=1.0,
-                mfc=col if filled else "white", label=lab)
+                mfc=col if filled else "white", ms=4 if filled else 7, label=lab)
         for key2, ls_ in (("period", "-"), ("bit_speed_max", "--")):
             d = np.abs(_diff(ms, key2, ref))
-            axs[1].plot(vs, d, marker=mk, color=col, ls=ls_, lw=0.9, ms=4,
+            axs[1].plot(vs, d, marker=mk, color=col, ls=ls_, lw=0.9, ms=2.5 if filled else 4.5,
                         mfc=col if filled else "white")
         axs[1].plot(vs, np.abs(_diff(ms, "Omega2", ref)), marker=mk, color=col, ls=":", lw=1.4,
-                    mfc=col if filled else "white")
+                    mfc=col if filled else "white", ms=4 if filled else 7)
     from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
     for a in axs:
         a.set_xscale("log")
@@ -288,7 +290,7 @@ def smooth_figure(ctx) -> list[str]:
     ax.set_xlabel(r"velocity scale $v_s$ (rad/s)")
     ax.set_ylabel(r"fold of cycles $\Omega_2$ (rad/s)")
     ax.set_title(r"(a) fold of cycles of the smooth model", loc="left")
-    ax.legend(loc="center right", fontsize=8)
+    ax.legend(loc="upper left", fontsize=8)
     b = axs[1]
     b.set_yscale("log")
     x = np.array([0.05, 0.7])
