@@ -39,14 +39,14 @@ continuation.fold_curve(m, f, "k2", bounds={CURVE_BOUNDS!r}, options=Continuatio
 
 #: what would close a missed target (the closing note adds the measured profile)
 CLOSE = {
-    "branch": "the step is one CasADi call already (System.step); what is left per point is the two "
-              "kernel evaluations, ~10 us of MX overhead (the VM around the compiled kernel: compile "
-              "the step function itself), ~20 us of Python per step, the start (guess simulation, "
-              "Newton) and the point data of every point (dense orbit and monodromy, ~20 us a point)",
-    "fold": "a short branch up to the fold plus the look downwards as far (nearest-point semantics), "
-            "the guess simulation (~1 ms: one Python step loop of the explicit extrapolation), and "
-            "point data of every traced point: a lighter locate would compute point data only at "
-            "the located point",
+    "branch": "the step is one CasADi call already (System.step; compiling it as a whole with the "
+              "kernel measured no faster: two kernel evaluations and the solve are the step); per "
+              "point left: ~25-40 us of Python per step, the start (guess simulation, Newton); the "
+              "point data are computed when first read",
+    "fold": "the guess simulation (~1-1.5 ms: two segment simulations by the Python step loop; the "
+            "stick segment's field is constant and could be solved in closed form), ~20 steps of "
+            "~55-65 us (the trace up and the look downwards as far: nearest-point semantics), the "
+            "located point's summaries (~60 small numpy operations in hermite_extrema for one row)",
     "fold_curve": "the same per-step costs as the branch (three Newton iterations a point on the "
                   "first part of the curve)",
     "cold_start": "the floor (Python, numpy, casadi, contin's imports) is most of it; the rest is "
