@@ -24,7 +24,7 @@ from . import compiled
 from . import pseudo_arclength as pal
 from .branch import Branch, SpecialPoint
 from .errors import ConvergenceError, NoSolution, OptionError, ParameterError
-from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan, _step_function, segment_flow
+from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan, _step_function
 from .mesh import equidistributed, merged
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
@@ -125,8 +125,6 @@ def _options(options, integration) -> tuple[ContinuationOptions, IntegrationOpti
 
 #: instructions of one macro step per (model, mode, integration options, scheme)
 _STEP_COST: dict[tuple, int] = {}
-#: ``(x0, T, p) -> error estimate`` of one segment flow per (model, mode, options, plan)
-_ESTIMATES: dict[tuple, ca.Function] = {}
 
 
 def _step_cost(prob: Problem, mode: str, scheme: str) -> int:
@@ -143,17 +141,12 @@ def _step_cost(prob: Problem, mode: str, scheme: str) -> int:
 
 
 def _estimate(prob: Problem, i: int, plan: SegmentPlan, u: np.ndarray, p: np.ndarray) -> float:
-    """The error estimate segment ``i`` would have at ``(u, p)`` with ``plan``."""
-    model, opts, mode = prob._built, prob.opts, prob.segment_modes[i]
-    key = (model.fingerprint(), mode, opts.key(), plan)
-    if key not in _ESTIMATES:
-        f = model.vector_field(mode)
-        x0, T = ca.SX.sym("x0", len(model.state_names)), ca.SX.sym("T")
-        err = segment_flow(lambda x, q: f(x, q), x0, T, model.psym, opts, plan)[1]
-        _ESTIMATES[key] = ca.Function("estimate", [x0, T, model.psym], [err])
+    """The error estimate segment ``i`` would have at ``(u, p)`` with ``plan`` (the sum of
+    its steps' estimates, :func:`segment_profile`)."""
+    n = len(prob.model.state_names)
     j = prob.segment_time_index[i]
-    x0 = u[j - len(prob.model.state_names): j]
-    return float(_ESTIMATES[key](x0, u[j], p))
+    es = segment_profile(prob._built, prob.segment_modes[i], prob.opts, plan)(u[j - n: j], u[j], p)[0]
+    return float(np.sum(np.array(es)))
 
 
 def _beyond_stability(prob: Problem, i: int, pl: SegmentPlan, z: float, u: np.ndarray,
@@ -262,7 +255,8 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
                 f"segment {prob.segment_labels[i]} of {prob.obj_name} needs more than "
                 f"IntegrationOptions.max_steps={opts.max_steps} steps for the tolerance "
                 f"{opts.tolerance:g} (error estimate {e:.3g} with {pl.steps}); raise max_steps "
-                f"or the tolerance")
+                f"or the tolerance (or, for a steep layer that moves through the segment as the "
+                f"parameters change, end a segment at it: a section in the cycle's signature)")
         plans[i] = new
     return problem(prob.model, prob.obj_name, opts, tuple(plans))
 
