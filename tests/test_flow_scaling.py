@@ -115,6 +115,18 @@ def test_hybrid_cycle_with_multiplier_monitors_uses_the_call_node_kernel():
         assert rel(x, y) < 1e-12
 
 
+def test_meshed_plans_compose_as_they_unroll():
+    """Non-uniform step meshes (SegmentPlan.mesh) enter the composed kernel as per-step
+    lengths of mapaccum: the same numbers as the unrolled expression, point data too (the
+    node and sample times of a mesh included)."""
+    plan = (SegmentPlan(14, mesh=(1, 2, 3, 5, 8, 8, 8, 8, 5, 3, 2, 1, 1, 4)), SegmentPlan(9))
+    prob, ya, yb, pa, pb = both(drillstring.pendulum(), "stick-slip", ["Omega2"], plan=plan)
+    assert prob.plan == plan
+    assert rel(yb, ya) < 1e-12
+    for x, y in zip(pb, pa):
+        assert rel(x, y) < 1e-12
+
+
 def test_stepwise_expression_does_not_grow_with_the_steps():
     m = drillstring.pendulum()
     sizes = []

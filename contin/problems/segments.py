@@ -18,12 +18,14 @@ Segment labels: the mode's name where the mode appears once in a signature, else
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import Counter
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
+from ..errors import NoSolution
 from ..flow import IntegrationOptions, SegmentPlan, segment_flow, step_errors
 from ..model import HybridModel
 from ..summary import hermite_critical
@@ -279,7 +281,19 @@ def doubling_error(model: HybridModel, mode: str, opts: IntegrationOptions, plan
 def touching(model: HybridModel, seg_mode: str, expr: ca.SX, x0: ca.SX, tau: ca.SX, p: ca.SX,
              opts: IntegrationOptions, plan: SegmentPlan) -> ca.SX:
     """``[s, ds/dt]`` at time ``tau`` of a segment from ``x0`` (integrated with the
-    segment's plan over ``[0, tau]``): both vanish where the orbit touches ``s = 0``."""
+    segment's plan over ``[0, tau]``): both vanish where the orbit touches ``s = 0``.
+
+    A meshed plan's short steps sit at fractions of the whole segment, not of ``[0, tau]``:
+    there the interval is integrated with equal steps no longer than the mesh's shortest
+    (finer everywhere), or refused where that needs more than ``max_steps``."""
+    if plan.mesh is not None:
+        steps = int(math.ceil(1.0 / float(np.min(np.diff(plan.fractions))) - 1e-9))
+        if steps > opts.max_steps:
+            raise NoSolution(f"an interior touching inside a segment of mode {seg_mode} cannot "
+                             f"be located: its meshed plan ({plan.steps} steps) would need "
+                             f"{steps} equal steps, more than IntegrationOptions.max_steps="
+                             f"{opts.max_steps}")
+        plan = SegmentPlan(steps, plan.scheme)
     f = model.vector_field(seg_mode)
     xs, _ = segment_flow(lambda x, q: f(x, q), x0, tau, p, opts, plan)
     fn = ca.Function("s", [model.x, model.psym],
