@@ -270,6 +270,10 @@ MESH_GAIN = 2.0
 #: Most successive refinements of the integration at one point.
 REFINEMENTS = 8
 
+#: Points a re-planned trace may step back to re-solve under the new plan (the last accepted
+#: point first) when Newton's method cannot meet its tolerance at the last one.
+RESOLVE_BACK = 4
+
 
 def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
            opts: ContinuationOptions, pinned: Sequence[int] = (),
@@ -320,10 +324,12 @@ def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
 
 
 def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[float, float]],
-         opts: ContinuationOptions) -> tuple[System, pal.Trace]:
+         opts: ContinuationOptions, end_points: bool = True,
+         growth: float = 1.5) -> tuple[System, pal.Trace]:
     """Trace from ``y0``; where a segment's error estimate exceeds the tolerance, rebuild
-    the problem with the segments re-planned and go on from that point."""
-    tr = pal.trace(system, y0, direction, limits, opts)
+    the problem with the segments re-planned and go on from that point (``end_points``,
+    ``growth``: see :func:`pseudo_arclength._trace`)."""
+    tr = pal.trace(system, y0, direction, limits, opts, end_points=end_points, growth=growth)
     coarse = 0          # points traced with a coarser plan than the last
     idle, points = 0, len(tr.Y)
     while tr.stop_kind == "accuracy":
@@ -344,22 +350,34 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
         # at least as fine as the plan so far (a mesh moved with the solution keeps its old
         # short steps): every point traced stays a solution under the final plan
         finer = _merged(system.problem, finer) if finer is not None else system.problem
-        last = tr.Y[-1]
-        new = System(finer, system.model.pdict(system.params(last)), system.free, system.pinned,
-                     system.spans)
-        new.scale = system.scale.copy()     # same arclength units as the coarse piece
-        try:
-            y1, _, _, _ = pal.solve_at(new, last, opts)
-        except ConvergenceError:
+        # the last accepted point re-solved with the new plan; where Newton's method cannot
+        # meet its tolerance there (a badly conditioned point: a long arc near a saddle),
+        # an earlier point, the trace going on from it
+        y1 = None
+        for back in range(min(RESOLVE_BACK, len(tr.Y))):
+            last = tr.Y[-1 - back]
+            new = System(finer, system.model.pdict(system.params(last)), system.free,
+                         system.pinned, system.spans)
+            new.scale = system.scale.copy()     # same arclength units as the coarse piece
+            try:
+                y1, _, _, _ = pal.solve_at(new, last, opts)
+                break
+            except ConvergenceError:
+                continue
+        if y1 is None:
             tr.stop_reason += " (re-planned integration did not converge there)"
             break
+        if back:
+            k = len(tr.Y) - back
+            tr = pal.Trace(tr.Y[:k], tr.newton_iterations[:k], [e for e in tr.events if e.index < k],
+                           tr.stop_reason, tr.tangent, tr.stop_kind, tr.refine_at)
         left = opts.max_points - len(tr.Y) + 1
         if left < 2:
             tr.stop_reason = f"maximum number of points ({opts.max_points}) reached"
             tr.stop_kind = "max_points"
             break
         rest = pal.trace(new, y1, direction, limits, dataclasses.replace(opts, max_points=left),
-                         along=tr.tangent)
+                         along=tr.tangent, end_points=end_points, growth=growth)
         n = len(tr.Y) - 1            # rest starts at the last accepted point, re-solved
         events = [e for e in tr.events if e.index < n] + \
                  [dataclasses.replace(e, index=e.index + n) for e in rest.events]
@@ -524,27 +542,14 @@ def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
             n = min(npts - a, 4 * CHUNK)
             ncol = X.shape[1] // n
             nS = S.shape[1] // n
-            # observables' extrema per segment, all points at once: arrays (n_obs, points, samples)
+            # observables' extrema over the whole orbit, all points at once: arrays
+            # (n_obs, points, samples), the segments' samples one after another.  Each
+            # segment's times start from 0, so the step from one segment's last sample to
+            # the next one's first is never positive: hermite_extrema takes no interval
+            # across a segment boundary (a jump at a reset)
             G3 = G.reshape(nobs, n, ncol)
             Gd3 = Gd.reshape(nobs, n, ncol)
-            t3 = t.reshape(1, n, ncol)
-            h = np.full((nobs, n), -np.inf)
-            l = np.full((nobs, n), np.inf)
-            # segments of as many samples in one call (stacked on a first axis), combined
-            # in the segments' order
-            starts = np.cumsum([0] + list(prob.segment_samples))[:-1]
-            groups: dict[int, list[int]] = {}
-            for i, k in enumerate(prob.segment_samples):
-                groups.setdefault(k, []).append(i)
-            ext = {}
-            for k, segs in groups.items():
-                cut = [slice(starts[i], starts[i] + k) for i in segs]
-                h_, l_ = hermite_extrema(np.stack([t3[..., j] for j in cut]),
-                                         np.stack([G3[..., j] for j in cut]),
-                                         np.stack([Gd3[..., j] for j in cut]))
-                ext.update((i, (h_[q], l_[q])) for q, i in enumerate(segs))
-            for i in range(len(prob.segment_samples)):
-                h, l = np.maximum(h, ext[i][0]), np.minimum(l, ext[i][1])
+            h, l = hermite_extrema(np.broadcast_to(t.reshape(1, n, ncol), G3.shape), G3, Gd3)
             hi.append(h)
             lo.append(l)
             start.append(G3[:, :, 0])
@@ -636,7 +641,7 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
             stop: float | None = None, options: ContinuationOptions | None = None,
             integration: IntegrationOptions | None = None,
             until: str | None = None, strict_ends: bool = True,
-            starts: dict | None = None) -> Branch:
+            starts: dict | None = None, growth: float = 1.5) -> Branch:
     """Follow object ``obj`` in parameter ``param`` from ``start`` towards ``stop``.
 
     ``starts`` (optional) keeps the solution found at ``start`` for another call from the
@@ -695,8 +700,8 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
     else:
         raise first or NoSolution(f"no {obj} between {param}={start:g} and {stop:g}")
     if k < 2:
-        return _make_branch(*_run(system, y0, direction, [(lo, hi)], options))
-    back_system, back = _run(system, y0, -direction, [(lo, hi)], options)
+        return _make_branch(*_run(system, y0, direction, [(lo, hi)], options, growth=growth))
+    back_system, back = _run(system, y0, -direction, [(lo, hi)], options, growth=growth)
     if _was_interrupted(back) or (until and any(
             e.label == until or (until == _DEFAULT_UNTIL and _is_default_label(e.label, e.kind))
             for e in back.events)):
@@ -704,7 +709,7 @@ def _branch(model: HybridModel, obj: str, param: str, start: float | None = None
         tr = _join(back, pal.Trace([y0], [0], [], "not traced"))
         tr.stop_reason = f"towards {param}={start:g}: {back.stop_reason}; towards {param}={stop:g}: not traced"
         return _make_branch(back_system, tr, seed=len(back.Y) - 1)
-    ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options)
+    ahead_system, ahead = _run(system, y0, direction, [(lo, hi)], options, growth=growth)
     finest = _finest(ahead_system, back_system)
     tr = _join(back, ahead)
     tr.stop_reason = (f"towards {param}={start:g}: {back.stop_reason}; "
@@ -825,7 +830,8 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
             # a look downwards from the same solution: the branch is made only if the
             # trace meets such a point (point data is most of a short branch's cost)
             system, y0 = starts[start]
-            final, tr = _run(system, y0, -1.0, [(stop, start)], options or _default(ContinuationOptions))
+            final, tr = _run(system, y0, -1.0, [(stop, start)], options or _default(ContinuationOptions),
+                             end_points=False, growth=LOCATE_GROWTH)
             if _was_interrupted(tr):
                 raise KeyboardInterrupt(tr.stop_reason)
             if not any(e.label == label if label else _is_default_label(e.label, e.kind)
@@ -836,7 +842,8 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
             continue
         try:
             b = _branch(model, obj, param, start, stop, options, integration,
-                        until=label or _DEFAULT_UNTIL, strict_ends=strict, starts=starts)
+                        until=label or _DEFAULT_UNTIL, strict_ends=strict, starts=starts,
+                        growth=LOCATE_GROWTH)
         except NoSolution as e:
             reasons.append(str(e))
             continue
@@ -854,6 +861,10 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
         return min(found, key=lambda s: abs(s.value - start))
     raise NoSolution(f"no {what} of {obj} in {param} within [{lo:.10g}, {hi:.10g}]: " + "; ".join(reasons))
 
+
+#: Step growth of locate's traces after an easy corrector (a branch's own: 1.5): locate keeps
+#: only the special point, not the points on the way to it
+LOCATE_GROWTH = 2.0
 
 #: ``until`` marker of _branch: stop at the first non-smooth special point, whatever its label
 _DEFAULT_UNTIL = "\0non-smooth"

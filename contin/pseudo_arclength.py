@@ -105,7 +105,7 @@ def _iterate(linear, z: np.ndarray, s: np.ndarray, tol: float, max_iter: int,
         z = z + dz
         step = float(np.max(np.abs(dz / s)))
         bound = tol * (1.0 + float(np.max(np.abs(z / s))))
-        theta = step / prev
+        theta = step / prev if prev > 0 else math.inf
         if step <= bound or (prev < math.inf and theta < 0.5 and theta / (1 - theta) * step <= bound):
             return z, it
         prev = step
@@ -224,12 +224,13 @@ def where(system: System, y: np.ndarray) -> str:
 
 
 def trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
-          opts: ContinuationOptions, along: np.ndarray | None = None) -> Trace:
+          opts: ContinuationOptions, along: np.ndarray | None = None,
+          end_points: bool = True, growth: float = 1.5) -> Trace:
     """Follow the branch through ``y0``; see :func:`_trace`.  Ctrl-C ends the branch
     with what was computed so far (stop reason ``"interrupted ..."``)."""
     partial = Trace([y0], [0], [], "interrupted before the first step", stop_kind="interrupted")
     try:
-        return _trace(system, y0, direction, bounds, opts, along, partial)
+        return _trace(system, y0, direction, bounds, opts, along, partial, end_points, growth)
     except (KeyboardInterrupt, SystemError) as e:
         if not interrupted(e):
             raise
@@ -283,7 +284,8 @@ def _start(system: System, y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
-           opts: ContinuationOptions, along: np.ndarray | None, partial: Trace) -> Trace:
+           opts: ContinuationOptions, along: np.ndarray | None, partial: Trace,
+           end_points: bool = True, growth: float = 1.5) -> Trace:
     """Follow the branch through ``y0`` (a solution).
 
     Parameters
@@ -295,6 +297,15 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     bounds : list of (low, high)
         For each free parameter; the branch ends where one is reached.  A special
         point located beyond a bound is not reported: the branch ends at the bound.
+    end_points : bool
+        Locate the point on the bound where the branch ends there (default); without,
+        the trace ends at its last point inside (for a caller that only asks whether a
+        special point lies before the bound).
+    growth : float
+        Factor the step grows by after a corrector that converged in at most two
+        iterations (default 1.5; after three: 1.5; after five or more the step shrinks to
+        0.6 times).  A caller that keeps none of the points but the special ones
+        (:func:`contin.continuation.locate`) may let the step grow faster.
 
     After every accepted step: the segments' integration error estimates are checked
     (above the tolerance the trace stops with ``stop_kind="accuracy"`` so that the
@@ -412,6 +423,10 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 else:
                     lo, hi = bounds[k]
                     bd = lo if abs(z0[n_u + k] - lo) < abs(z0[n_u + k] - hi) else hi
+                    if not end_points:
+                        name = system.free[k]
+                        return done("bound", f"{name} reaches its bound {bd:.10g} after "
+                                    f"{where(system, y)}")
                     zl, itl, _, Ml, Xl = newton(system, z0, _fix(n_u + k, bd), opts.locate_tol,
                                                 4 * opts.max_newton)
                 # the located point must lie within the step it was found in (not on
@@ -497,7 +512,9 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         watch.append(Wz)
         watch_prev = wz
         X = Xz
-        if it <= 3:
+        if it <= 2:
+            ds = min(opts.max_step, ds * growth)
+        elif it <= 3:
             ds = min(opts.max_step, ds * 1.5)
         elif it >= 5:
             ds = max(opts.min_step, ds * 0.6)
@@ -512,5 +529,23 @@ def solve_at(system: System, y0: np.ndarray,
     k = system.n_u
     if system.dim - system.n_eq != 1:
         raise ValueError("solve_at needs exactly one free unknown more than equations")
-    z, it, _, M, X = newton(system, y0, _fix(k, y0[k]), opts.newton_tol, 4 * opts.max_newton)
+    y0 = np.asarray(y0, float)
+    max_iter = 4 * opts.max_newton
+    # the first iterations in one call of the fused step: a step of length 0 along the
+    # parameter's axis borders the system with exactly that parameter held
+    axis = np.zeros(system.dim)
+    axis[k] = 1.0
+    z, it, _, _, _, M, X, state, last, _ = system.step(y0, axis, 0.0, opts.newton_tol, max_iter)
+    if state >= 0:
+        z[k] = y0[k]            # held exactly (the bordered solve leaves rounding in its update)
+    if state == 1:
+        return z, it, M, X
+    if state == 0:
+        if it >= max_iter:
+            raise ConvergenceError(f"no convergence in {max_iter} iterations")
+        z, more, _, M, X = newton(system, z, _fix(k, y0[k]), opts.newton_tol, max_iter - it,
+                                  prev=last)
+        return z, it + more, M, X
+    # non-finite or singular in the fused iterations: Python's iterations from the start decide
+    z, it, _, M, X = newton(system, y0, _fix(k, y0[k]), opts.newton_tol, max_iter)
     return z, it, M, X

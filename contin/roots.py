@@ -40,3 +40,45 @@ def illinois(fun: Callable[[float], float], a: float, b: float, fa: float, fb: f
     if strict:
         raise ConvergenceError(f"regula falsi did not converge in {max_iter} steps")
     return 0.5 * (a + b)
+
+
+def newton_bracketed(fun: Callable[[float], tuple[float, float]], a: float, b: float,
+                     fa: float, fb: float, xtol: float, max_iter: int = 100,
+                     dfb: float | None = None) -> float:
+    """A zero of ``fun`` in ``[a, b]`` (``fa``, ``fb`` of opposite signs or one zero), where
+    ``fun(x)`` returns the value and its derivative: Newton's method kept inside the
+    bracket, bisecting where a Newton step would leave it or would not halve the bracket's
+    uncertainty; done where a step is shorter than ``xtol`` (the zero then lies within
+    about ``xtol`` squared of it, on a simple root) or the bracket is.  ``dfb``: the
+    derivative at ``b`` if known (the first step starts there, no evaluation).  After
+    ``max_iter`` steps the bracket's midpoint."""
+    if fa == 0:
+        return a
+    if fb == 0:
+        return b
+    if dfb is not None:
+        x, fx, dfx = b, fb, dfb
+    else:
+        x = a if abs(fa) < abs(fb) else b
+        fx, dfx = fun(x)
+    if a > b:
+        a, b, fa, fb = b, a, fb, fa
+    prev = b - a
+    for _ in range(max_iter):
+        if fx == 0:
+            return x
+        if (fx > 0) == (fa > 0):
+            a, fa = x, fx
+        else:
+            b, fb = x, fx
+        step = fx / dfx if dfx != 0 else float("inf")
+        nx = x - step
+        if not a < nx < b or abs(step) > 0.5 * prev:
+            nx = 0.5 * (a + b)              # bisection: Newton would leave the bracket or stall
+            step = x - nx
+        prev = abs(step)
+        x = nx
+        if abs(step) <= xtol or b - a <= xtol:
+            return x
+        fx, dfx = fun(x)
+    return 0.5 * (a + b)

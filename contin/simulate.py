@@ -19,7 +19,7 @@ import numpy as np
 from .compiled import Evaluator
 from .errors import NoSolution
 from .flow import EXPLICIT, _step_function
-from .roots import illinois
+from .roots import illinois, newton_bracketed
 from .model import GrazingObject, HybridModel
 
 
@@ -52,13 +52,20 @@ class _Exits:
                                    ev(s.where) if s.where is not None else None, tr,
                                    ev(tr.reset) if tr is not None else None, s.direction)
         self.exits = [t.surface for t in model.exits(mode)]
+        #: position of each surface in the stepper's probe (``Exits.stepper``)
+        self.slot = {name: k for k, name in enumerate(model.surfaces)}
+        #: the field does not depend on the state: a segment is a straight line in time
+        self.constant = ca.jacobian(field, x).nnz() == 0
         self._field_sx = field
         self._model = model
         self._steppers: dict[float, Evaluator] = {}
 
     def stepper(self, sign: float) -> Evaluator:
-        """``([x; h], p) -> [x(h); error estimate]``: one step of the extrapolated midpoint
-        rule (sequence :data:`SIM_SEQUENCE`) of ``sign * field``."""
+        """``([x; h], p) -> [x(h); error estimate; probe]``: one step of the extrapolated
+        midpoint rule (sequence :data:`SIM_SEQUENCE`) of ``sign * field`` and, at the step's
+        end, the probe: every surface's guard (in :attr:`slot` order), every guard's rate
+        along the (unsigned) field, and ``max |field|`` (one call gives what the watched
+        events of :func:`segment` read)."""
         if sign not in self._steppers:
             m = self._model
             fn = ca.Function("f", [m.x, m.psym], [sign * self._field_sx])
@@ -66,8 +73,12 @@ class _Exits:
                                   EXPLICIT)
             xh = ca.SX.sym("xh", self.n + 1)
             x1, err = step(xh[:self.n], xh[self.n], m.psym)
-            self._steppers[sign] = Evaluator(ca.Function("sim_step", [xh, m.psym],
-                                                         [ca.densify(ca.vertcat(x1, err))]))
+            guards = [s.guard for s in m.surfaces.values()]
+            rates = [ca.jtimes(g, m.x, self._field_sx) for g in guards]
+            probe = ca.Function("probe", [m.x, m.psym],
+                                [ca.vertcat(*guards, *rates, ca.norm_inf(self._field_sx))])
+            self._steppers[sign] = Evaluator(ca.Function(
+                "sim_step", [xh, m.psym], [ca.densify(ca.vertcat(x1, err, probe(x1, m.psym)))]))
         return self._steppers[sign]
 
 
@@ -112,7 +123,7 @@ class _Dense:
         h = tt - self._t[k]
         if h == 0:
             return self._y[k].copy()
-        return self._step(np.append(self._y[k], h), self._p)[:-1]
+        return self._step(np.append(self._y[k], h), self._p)[:len(self._y[k])]
 
 
 @dataclasses.dataclass
@@ -133,13 +144,26 @@ def _explicit_ivp(step, p: np.ndarray, t0: float, t1: float, x0: np.ndarray, rto
     ``events`` (callables ``(t, x)`` with ``terminal`` and ``direction`` as scipy's
     ``solve_ivp`` reads them): a terminal one ends the integration at its zero.
 
+    ``step`` returns ``[x(h); error estimate; probe]``; an event with a ``probe`` attribute
+    is evaluated as ``e.probe(t, q, x)`` from the step's probe values ``q`` (no call of its
+    own), any other as ``e(t, x)``.
+
     Raises :class:`_Budget` after ``max_evaluations`` field evaluations and ValueError
     where the states stop being finite.
     """
     x = np.asarray(x0, float)
+    n = len(x)
     t = t0
     ts, xs = [t], [x]
     vals = [float(e(t, x)) for e in events]
+    probed = all(hasattr(e, "probe") for e in events)
+
+    def values(tt: float, out: np.ndarray) -> list[float]:
+        xx = out[:n]
+        if probed:
+            q = out[n + 1:].tolist()
+            return [e.probe(tt, q, xx) for e in events]
+        return [float(e(tt, xx)) for e in events]
     t_events = [[] for _ in events]
     y_events = [[] for _ in events]
     span = t1 - t0
@@ -156,8 +180,8 @@ def _explicit_ivp(step, p: np.ndarray, t0: float, t1: float, x0: np.ndarray, rto
         used += _STEP_EVALUATIONS
         if used > max_evaluations:
             raise _Budget
-        err = out[-1]
-        if not np.isfinite(err) or not np.all(np.isfinite(out[:-1])):
+        err = out[n]
+        if not np.isfinite(err) or not np.all(np.isfinite(out[:n])):
             if h < 1e-12 * (1.0 + abs(t)):
                 raise ValueError("non-finite states")
             h *= 0.25
@@ -167,8 +191,8 @@ def _explicit_ivp(step, p: np.ndarray, t0: float, t1: float, x0: np.ndarray, rto
             if h < 1e-14 * (1.0 + abs(t)):
                 raise ValueError("step size underflow")
             continue
-        x_new, t_new = out[:-1], t + h
-        new_vals = [float(e(t_new, x_new)) for e in events]
+        x_new, t_new = out[:n], t + h
+        new_vals = values(t_new, out)
         hit = None
         for k, e in enumerate(events):
             a, b = vals[k], new_vals[k]
@@ -179,9 +203,29 @@ def _explicit_ivp(step, p: np.ndarray, t0: float, t1: float, x0: np.ndarray, rto
             if a == 0:                       # left the zero at the step's start: not a crossing
                 continue
             x_k = x
-            fun = lambda tt, e=e, x_k=x_k, t_k=t: float(e(tt, step(np.append(x_k, tt - t_k), p)[:-1]))
-            te = illinois(fun, t, t_new, a, b, xtol=1e-14 * (1.0 + abs(t_new)))
-            ye = step(np.append(x, te - t), p)[:-1]
+            xtol = 1e-14 * (1.0 + abs(t_new))
+            if probed and hasattr(e, "rate"):
+                # the event's rate along the flow comes with its value: Newton's method
+                last = {}
+
+                def fun(tt, e=e, x_k=x_k, t_k=t):
+                    o = step(np.append(x_k, tt - t_k), p)
+                    q = o[n + 1:].tolist()
+                    last[tt] = o[:n]
+                    return e.probe(tt, q, o[:n]), e.rate(tt, q)
+                te = newton_bracketed(fun, t, t_new, a, b, xtol=xtol,
+                                      dfb=e.rate(t_new, out[n + 1:].tolist()))
+                ye = last.get(te)
+            else:
+                ye = None
+                if probed:
+                    fun = lambda tt, e=e, x_k=x_k, t_k=t: e.probe(
+                        tt, (o := step(np.append(x_k, tt - t_k), p))[n + 1:].tolist(), o[:n])
+                else:
+                    fun = lambda tt, e=e, x_k=x_k, t_k=t: float(e(tt, step(np.append(x_k, tt - t_k), p)[:n]))
+                te = illinois(fun, t, t_new, a, b, xtol=xtol)
+            if ye is None:
+                ye = step(np.append(x, te - t), p)[:n]
             t_events[k].append(te)
             y_events[k].append(ye)
             if e.terminal and (hit is None or te < hit[0]):
@@ -227,7 +271,7 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
     rot = 0.0       # the fastest rotation rate |Im lambda| of the linearisation at the start
     stiff = False
     J = fx.jac(x0, pv).reshape((fx.n, fx.n), order="F")
-    if np.all(np.isfinite(J)):
+    if not fx.constant and np.all(np.isfinite(J)):
         lam = np.linalg.eigvals(J)
         rot = float(np.max(np.abs(lam.imag), initial=0.0))
         decay = float(np.max(-lam.real, initial=0.0))
@@ -281,16 +325,25 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
             def ev(t, y, g1=g1, d_eff=d_eff, t_skip=t_skip):
                 v = float(g1(y, pv)[0])
                 return d_eff * max(abs(v), 1e-300) if t <= t_skip else v
+            # the same from the explicit stepper's probe (guards, then their rates)
+            j = fx.slot[name]
+            ev.probe = lambda t, q, y, j=j, d_eff=d_eff, t_skip=t_skip: \
+                d_eff * max(abs(q[j]), 1e-300) if t <= t_skip else q[j]
+            # its rate in the integration's time (for Newton's method at a crossing)
+            ev.rate = lambda t, q, j=j + len(fx.slot), t_skip=t_skip: \
+                sgn * q[j] if t > t_skip else 0.0
             ev.terminal = True
             ev.direction = d_eff
             # a shallow crossing can fall inside one step (both step ends on the approach
             # side): the guard's turning points towards the surface are always seen
             turn = lambda t, y, gd1=gd1: sgn * float(gd1(y, pv)[0])
+            turn.probe = lambda t, q, y, j=j + len(fx.slot): sgn * q[j]
             turn.terminal = False
             turn.direction = -d_eff
             events.append(ev)
             turns.append(turn)
         escape = lambda t, y: float(np.max(np.abs(y))) - big
+        escape.probe = lambda t, q, y: float(np.max(np.abs(y))) - big
         escape.terminal = True
         escape.direction = 1
         extra = [escape]
@@ -301,8 +354,9 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
             speed = float(np.max(np.abs(fx.field(x0, pv))))
             if rot > 0:
                 speed = min(speed, (1.0 + float(np.max(np.abs(x0)))) * rot)
-            scale = 1.0 + speed
-            rest = lambda t, y: float(np.max(np.abs(fx.field(y, pv)))) - settle * scale
+            rest_at = settle * (1.0 + speed)
+            rest = lambda t, y: float(np.max(np.abs(fx.field(y, pv)))) - rest_at
+            rest.probe = lambda t, q, y: q[-1] - rest_at
             rest.terminal = True
             rest.direction = -1
             extra.append(rest)
@@ -314,7 +368,8 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
             else:
                 f0 = float(np.max(np.abs(fx.field(x, pv))))
                 scale = 1.0 + float(np.max(np.abs(x)))
-                h0 = 0.05 * scale / f0 if f0 > 0 else np.inf
+                # a constant field's steps are exact: the first as long as the state's size
+                h0 = (1.0 if fx.constant else 0.05) * scale / f0 if f0 > 0 else np.inf
                 if rot > 0:
                     h0 = min(h0, 0.5 / rot)
                 sol = _explicit_ivp(fx.stepper(sgn), pv, t_now, t_max, x, min(rtol, atol),

@@ -10,22 +10,37 @@ from __future__ import annotations
 import numpy as np
 
 
+#: Intervals up to which :func:`hermite_extrema` evaluates every interval's critical points
+#: (beyond, only those of the intervals where the rate changes sign).
+SMALL = 4096
+
+
 def hermite_extrema(t: np.ndarray, g: np.ndarray, gd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Max and min over the last axis of the Hermite interpolant of ``(t, g, g')``.
 
     ``t``, ``g`` and ``gd`` broadcast together; the last axis holds the samples.
     """
-    t, g, gd = (np.asarray(a, float) for a in np.broadcast_arrays(t, g, gd))
-    hi = np.max(g, axis=-1)
-    lo = np.min(g, axis=-1)
+    t, g, gd = (np.asarray(a, float) for a in (t, g, gd))
+    if not t.shape == g.shape == gd.shape:
+        t, g, gd = np.broadcast_arrays(t, g, gd)
+    hi = g.max(axis=-1)
+    lo = g.min(axis=-1)
     if g.shape[-1] < 2:
         return hi, lo
-    h = np.diff(t, axis=-1)
+    h = t[..., 1:] - t[..., :-1]
     g0, g1, d0, d1 = g[..., :-1], g[..., 1:], gd[..., :-1], gd[..., 1:]
     # interior extrema lie where the rate changes sign between two samples (not where it
     # is zero at both: the cubic is then monotone between the samples)
     cand = (d0 * d1 <= 0) & (h > 0) & ((d0 != 0) | (d1 != 0))
-    if not np.any(cand):
+    if g0.size <= SMALL:
+        # few intervals: every one at once (masking costs more than it saves)
+        _, ok, val = hermite_critical(g0, g1, d0 * h, d1 * h)
+        ok &= cand
+        with np.errstate(invalid="ignore"):
+            v_hi = np.where(ok, val, -np.inf).max(axis=0).max(axis=-1)
+            v_lo = np.where(ok, val, np.inf).min(axis=0).min(axis=-1)
+        return np.fmax(hi, v_hi), np.fmin(lo, v_lo)
+    if not cand.any():
         return hi, lo
     # the critical points of the candidate intervals only, scattered back by the mask
     _, ok, val = hermite_critical(g0[cand], g1[cand], d0[cand] * h[cand], d1[cand] * h[cand])

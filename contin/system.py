@@ -84,7 +84,13 @@ class System:
             self.scale[self.n_u + j] = max(1.0, abs(self.p[i]), abs(self.spans.get(name, 0.0)) / 10)
         self.evaluations = 0
         self._kernel_fn = problem.kernel(tuple(self.free_idx), tuple(self.pinned))
-        self._kernel = compiled.Evaluator(self._kernel_fn)
+        # one evaluator per kernel, shared by the problem's systems (as the fused steps are;
+        # the API's calls hold one lock)
+        key = ("kernel", tuple(self.free_idx), tuple(self.pinned), len(self.p))
+        ev = problem._steppers.get(key)
+        if ev is None or ev._fn is not self._kernel_fn:
+            ev = problem._steppers[key] = compiled.Evaluator(self._kernel_fn)
+        self._kernel = ev
         self._n_active = len(self.active)
         self._stepper: _Buffered | None = None
         self._free_params = [self.model.parameters[n] for n in self.free]
@@ -226,7 +232,9 @@ class System:
         extra = out[o + m + m * d:]
         body = ca.vertcat(turn, moved, last, z, tn, rest)
         total = ca.sum1(ca.fabs(body))
-        finite = total - total == 0
+        # (not `total - total == 0`: CasADi simplifies that to true; mmax skips NaN, so the
+        # convergence test alone can pass on a non-finite iterate)
+        finite = total < ca.inf
         state = ca.if_else(finite, ca.if_else(conv, 1, 0), -1)
         zmax = ca.mmax(ca.fabs(z / s))
         return ca.Function("step", [y, t, ds, s, p, tol, kmax],

@@ -248,6 +248,21 @@ def test_save_branches_misuse_says_what_to_pass(saved, tmp_path):
     assert not out.exists()
 
 
+def test_replanning_steps_back_from_a_badly_conditioned_point():
+    """From k2 = -0.71 the slip segment's plan is refined at a point so badly conditioned
+    that Newton's method cannot meet its tolerance there under the finer plan; the trace
+    re-solves an earlier point instead and goes on into the connection (it used to end
+    there: "re-planned integration did not converge", period 23.7 s)."""
+    m = drillstring.pendulum("printed", Omega2=4.0)
+    b = continuation.branch(m, "stick-slip", "k2", -0.71, -0.9)
+    assert "re-planned integration did not converge" not in b.stop_reason
+    assert b.summary("period")[-1] > 30
+    assert b.meta["plan"][0] != "12e"
+    # every point a solution under the final plan (re-checked as a loaded branch would)
+    for i in range(0, len(b), 10):
+        assert b.orbit(i) is not None
+
+
 def test_badly_conditioned_points_are_not_refused_for_their_residual(tmp_path):
     """The softening branch (printed, Omega2 = 4) runs into a saddle connection: its slip arcs
     grow long and the shooting Jacobian's norm huge, so a converged point's residual is large

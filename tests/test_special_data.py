@@ -144,7 +144,9 @@ def test_cycle_branch_shrinking_onto_a_hopf_point_ends_labelled_hopf(tmp_path):
     # the same point found by the equilibrium's Hopf test
     eq = continuation.locate(m, "mu", label="hopf", obj="equilibrium")
     assert abs(eq.value - sp.value) < 1e-12
-    assert continuation.locate(m, "mu", label="hopf", obj="cycle", bounds=(-0.1, 0.3)).value == sp.value
+    # (locate traces with its own steps: the same point to the location's accuracy)
+    assert abs(continuation.locate(m, "mu", label="hopf", obj="cycle",
+                                   bounds=(-0.1, 0.3)).value - sp.value) < 1e-12
 
 
 def test_a_genuine_section_tangency_is_not_relabelled():
