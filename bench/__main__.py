@@ -43,10 +43,10 @@ CLOSE = {
               "kernel measured no faster: two kernel evaluations and the solve are the step); per "
               "point left: ~25-40 us of Python per step, the start (guess simulation, Newton); the "
               "point data are computed when first read",
-    "fold": "the guess simulation (~1-1.5 ms: two segment simulations by the Python step loop; the "
-            "stick segment's field is constant and could be solved in closed form), ~20 steps of "
-            "~55-65 us (the trace up and the look downwards as far: nearest-point semantics), the "
-            "located point's summaries (~60 small numpy operations in hermite_extrema for one row)",
+    "fold": "~16 fused steps of ~50 us (10 up to the fold, 6 for the look downwards as far: "
+            "nearest-point semantics; the kernel with its Jacobian is ~14 us compiled, 2-3 a step), "
+            "the guess simulation ~0.4 ms (14 stepper calls in a Python loop), the located point's "
+            "summaries ~0.26 ms (numpy on one row), the dense watch check ~11 us a point",
     "fold_curve": "the same per-step costs as the branch (three Newton iterations a point on the "
                   "first part of the curve)",
     "cold_start": "the floor (Python, numpy, casadi, contin's imports) is most of it; the rest is "

@@ -328,7 +328,11 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
          growth: float = 1.5) -> tuple[System, pal.Trace]:
     """Trace from ``y0``; where a segment's error estimate exceeds the tolerance, rebuild
     the problem with the segments re-planned and go on from that point (``end_points``,
-    ``growth``: see :func:`pseudo_arclength._trace`)."""
+    ``growth``: see :func:`pseudo_arclength._trace`; a faster growth applies only while every
+    segment keeps the default plan: where the integration had to be refined, the solution's
+    structure changes along the branch, and shorter steps keep each re-plan local)."""
+    if any(pl != SegmentPlan(system.problem.opts.steps) for pl in system.problem.plan):
+        growth = 1.5
     tr = pal.trace(system, y0, direction, limits, opts, end_points=end_points, growth=growth)
     coarse = 0          # points traced with a coarser plan than the last
     idle, points = 0, len(tr.Y)
@@ -377,7 +381,7 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
             tr.stop_kind = "max_points"
             break
         rest = pal.trace(new, y1, direction, limits, dataclasses.replace(opts, max_points=left),
-                         along=tr.tangent, end_points=end_points, growth=growth)
+                         along=tr.tangent, end_points=end_points)
         n = len(tr.Y) - 1            # rest starts at the last accepted point, re-solved
         events = [e for e in tr.events if e.index < n] + \
                  [dataclasses.replace(e, index=e.index + n) for e in rest.events]
