@@ -7,20 +7,83 @@ side is known from the one-parameter branch the fold was found on
 +1 above).  Where the curve is not a graph (it turns back in ``a``), a
 point is inside when the number of curve crossings on the inside side of it
 along the line ``a = const`` is odd.
+
+The crossings are solutions of the curve's defining system with ``a`` held
+(Newton's method from the curve's points on either side), not the chords between
+the traced points: those are off the curve by up to the square of the point spacing
+times its curvature (1.5e-3 in ``Omega2`` on the default (k2, Omega2) fold curve), and a
+point of the plane that near the curve would be classified wrongly without an error.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .branch import Branch
+from .errors import ContinError, ModelError
 
 INSIDE, OUTSIDE, UNKNOWN = 1, 0, -1
 
 
-def crossings(curve: Branch, a: float) -> np.ndarray:
-    """Values of the fold parameter where the curve meets the line ``first free = a``."""
+class _Solver:
+    """The curve's defining system with its first free parameter held: the fold
+    parameter's value on the curve at a given ``a`` from a nearby point of the curve."""
+
+    def __init__(self, curve: Branch, model=None) -> None:
+        from . import pseudo_arclength as pal
+        from .continuation import LOCK, problem as make_problem
+        from .options import ContinuationOptions
+        prob = curve._problem
+        if model is not None and (prob is None or prob.model is not model):
+            prob = make_problem(model, curve.object, None, curve._stored_plan(None))
+        if prob is None:
+            raise ModelError("regions: this curve was loaded from a file: pass model= (its "
+                             "crossings are solved with the curve's defining system)")
+        monitor = curve.meta.get("monitor")
+        names = [mon.name for mon in prob.monitors]
+        if monitor not in names or len(curve.free) != 2:
+            raise ValueError("regions: the curve has no defining monitor of its object "
+                             "(trace it with fold_curve or curve)")
+        if list(prob.unknown_names) != list(curve.unknown_names):
+            raise ModelError(f"regions: the curve has unknowns {', '.join(curve.unknown_names)}, "
+                             f"object {curve.object} has {', '.join(prob.unknown_names)}")
+        self.prob, self.curve, self.pinned = prob, curve, [names.index(monitor)]
+        self.order = [curve.parameter_names.index(n) for n in prob.model.parameters]
+        self.pal, self.lock, self.opts = pal, LOCK, ContinuationOptions()
+
+    def at(self, i: int, s: float, a: float) -> float:
+        """The fold parameter on the curve at first parameter ``a``, from the point a
+        fraction ``s`` of the way from point ``i`` to point ``i + 1``; NaN where Newton's
+        method does not converge or lands farther from that start than the two points are
+        from each other (another part of the curve)."""
+        from .system import System
+        c = self.curve
+        P = c.P[:, self.order]
+        names = list(self.prob.model.parameters)
+        ka, kb = names.index(c.free[0]), names.index(c.free[1])
+        u0 = (1 - s) * c.U[i] + s * c.U[i + 1]
+        p0 = (1 - s) * P[i] + s * P[i + 1]
+        p0[ka] = a
+        values = dict(zip(names, map(float, p0)))
+        y0 = np.concatenate([u0, [a, p0[kb]]])
+        try:
+            with self.lock:
+                system = System(self.prob, values, c.free, self.pinned)
+                z, _, _, _ = self.pal.solve_at(system, y0, self.opts)
+        except (ContinError, ValueError, ArithmeticError, RuntimeError):
+            return np.nan
+        yi = np.concatenate([c.U[i], P[i, [ka, kb]]])
+        yj = np.concatenate([c.U[i + 1], P[i + 1, [ka, kb]]])
+        if not (np.all(np.isfinite(z)) and np.max(np.abs(z - y0)) <= np.max(np.abs(yj - yi))):
+            return np.nan
+        return float(z[-1])
+
+
+def crossings(curve: Branch, a: float, model=None) -> np.ndarray:
+    """Values of the fold parameter where the curve meets the line ``first free = a``
+    (sorted); NaN for a crossing whose defining system did not converge."""
     A = curve.values(curve.free[0])
     B = curve.values(curve.free[1])
+    solver = None
     out = []
     for i in range(len(A) - 1):
         a0, a1 = A[i], A[i + 1]
@@ -30,16 +93,24 @@ def crossings(curve: Branch, a: float) -> np.ndarray:
             continue
         if (a0 - a) * (a1 - a) <= 0 and not (a1 == a and i + 1 < len(A) - 1):
             s = (a - a0) / (a1 - a0)
-            out.append(B[i] + s * (B[i + 1] - B[i]))
-    return np.array(sorted(set(out)))
+            if s == 0.0 or s == 1.0:
+                out.append(B[i] if s == 0.0 else B[i + 1])      # a traced point: a solution
+                continue
+            if solver is None:
+                solver = _Solver(curve, model)
+            out.append(solver.at(i, s, float(a)))
+    out = np.array(out, float)
+    return np.sort(np.unique(out[np.isfinite(out)])) if np.all(np.isfinite(out)) else \
+        np.concatenate([np.sort(np.unique(out[np.isfinite(out)])), [np.nan]])
 
 
-def classify(curve: Branch, a, b) -> np.ndarray:
+def classify(curve: Branch, a, b, model=None) -> np.ndarray:
     """Classify points ``(a, b)`` of the plane (first free parameter, fold parameter).
 
     Returns an integer array of the broadcast shape of ``a`` and ``b``:
-    ``INSIDE`` (1, the object exists), ``OUTSIDE`` (0) or ``UNKNOWN`` (-1, the
-    line ``a = const`` does not meet the traced curve).
+    ``INSIDE`` (1, the object exists), ``OUTSIDE`` (0) or ``UNKNOWN`` (-1: the line
+    ``a = const`` does not meet the traced curve, or a crossing of it could not be
+    solved).  A curve loaded from a file needs the ``model`` it was computed with.
     """
     side = int(curve.meta.get("exists_side", 0))
     if side not in (-1, 1):
@@ -48,8 +119,8 @@ def classify(curve: Branch, a, b) -> np.ndarray:
     a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
     out = np.full(a.shape, UNKNOWN, int)
     for ai in np.unique(a):
-        c = crossings(curve, float(ai))
-        if c.size == 0:
+        c = crossings(curve, float(ai), model)
+        if c.size == 0 or not np.all(np.isfinite(c)):
             continue
         sel = a == ai
         below = np.searchsorted(c, b[sel], side="left")      # crossings below each b

@@ -89,8 +89,12 @@ class FoldSurface:
 
     def grid(self, n: int = 101) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(X, Y, Z)`` on a common grid of ``curve_param`` (``n`` points over the range
-        the curves cover): ``Z[i, j]`` is ``param`` on curve ``i`` at ``X[j]``, NaN where
-        curve ``i`` does not reach ``X[j]`` or is not a graph over ``curve_param``."""
+        the curves cover), for plotting: ``Z[i, j]`` is ``param`` on curve ``i`` at ``X[j]``,
+        linear between the curve's traced points (a chord can be off the curve by its
+        spacing squared times its curvature: 1e-3 on a default-step fold curve; the curve
+        itself at a given ``curve_param`` is :func:`contin.regions.crossings` of the traced
+        curve), NaN where curve ``i`` does not reach ``X[j]`` or is not a graph over
+        ``curve_param``."""
         xs = [c[self.curve_param] for c in self.curves if c is not None and len(c[self.curve_param])]
         if not xs:
             raise OptionError("fold surface: no curve was computed")

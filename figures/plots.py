@@ -299,10 +299,11 @@ def fig10(ctx: Context) -> list[str]:
 REGION_CMAP = ListedColormap(["#d0d0d0", "#b9a3d6", "#bfe3b0"])   # unknown, no stick-slip, stick-slip
 
 
-def _region(ax, curve: Branch, a_grid, b_grid):
-    """Shade the plane by regions.classify and draw the fold curve on top."""
+def _region(ax, curve: Branch, a_grid, b_grid, model):
+    """Shade the plane by regions.classify and draw the fold curve on top (the curve comes
+    from the figure cache: its crossings are solved with ``model``'s equations)."""
     A, B = np.meshgrid(a_grid, b_grid)
-    cls = regions.classify(curve, A, B)            # 1 inside (cycle exists), 0 outside, -1 unknown
+    cls = regions.classify(curve, A, B, model=model)   # 1 inside (cycle exists), 0 outside, -1 unknown
     ax.pcolormesh(A, B, cls + 1, cmap=REGION_CMAP, vmin=0, vmax=2, shading="auto", rasterized=True)
     ax.plot(curve.values(curve.free[0]), curve.values(curve.free[1]), color="k", lw=1.8)
     return cls
@@ -328,7 +329,7 @@ def fig6(ctx: Context) -> list[str]:
         res = fig6_curve(ctx, p)
         curve = Branch.from_dict(res["curve"])
         grid = np.linspace(top / 400, top, 300 if not ctx.quick else 80)
-        cls = _region(ax, curve, J, grid)
+        cls = _region(ax, curve, J, grid, data.model("printed"))
         unknown |= bool((cls < 0).any())
         base = 42.0 if p == "c1" else 473.0
         ax.plot([374.0], [base], "k*", ms=10, zorder=5)
@@ -365,7 +366,7 @@ def fig11(ctx: Context) -> list[str]:
         K = np.linspace(lo, hi, 300 if not ctx.quick else 80)
         res = fig11_curve(ctx, conv)
         curve = Branch.from_dict(res["curve"])
-        cls = _region(ax, curve, K, Om)
+        cls = _region(ax, curve, K, Om, data.model(conv))
         unknown |= bool((cls < 0).any())
         ax.text(0.5, 0.93, "no stick-slip", transform=ax.transAxes, ha="center", va="top",
                 fontsize=10, fontweight="bold", color="#4b2d7f")

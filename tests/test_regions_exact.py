@@ -1,0 +1,61 @@
+"""Region maps classify points near the fold curve by the curve itself, not by the chords
+between its traced points.
+
+Reference: the fold at a given k2 by brute force (tests/reference.py's event-driven
+simulator, scipy DOP853, which does not import contin): the Omega2 where the first
+minimum of the bit speed on the slip arc from the release point is zero.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from contin import Branch, ModelError, continuation, regions
+from contin.models import drillstring
+
+from reference import Pendulum
+
+
+@pytest.fixture(scope="module")
+def curve():
+    m = drillstring.pendulum("printed")
+    fold = continuation.locate_fold(m, "Omega2")
+    return m, continuation.fold_curve(m, fold, "k2", bounds=(-0.5, 3.0))
+
+
+def brute_fold(k2: float, near: float) -> float:
+    w_min = lambda om: Pendulum("printed", k2=k2, Omega2=om).first_minimum()[1]
+    return brentq(w_min, near - 0.02, near + 0.02, xtol=1e-12)
+
+
+def test_points_just_off_the_curve_between_its_points(curve):
+    m, c = curve
+    A, B = c.values("k2"), c.values("Omega2")
+    # between traced points, where the chords are farthest from the curve
+    mids = [0.5 * (A[i] + A[i + 1]) for i in range(0, len(A) - 1, max(1, (len(A) - 1) // 4))][:4]
+    chord_error = 0.0
+    side = c.meta["exists_side"]
+    for k2 in mids:
+        om = brute_fold(k2, float(np.interp(k2, A[np.argsort(A)], B[np.argsort(A)])))
+        chord_error = max(chord_error, abs(om - np.interp(k2, A[np.argsort(A)], B[np.argsort(A)])))
+        (x,) = regions.crossings(c, k2)
+        assert abs(x - om) < 1e-8, k2
+        got = regions.classify(c, [k2, k2], [om - 1e-6, om + 1e-6])
+        inside_below = side < 0
+        assert got.tolist() == ([regions.INSIDE, regions.OUTSIDE] if inside_below else
+                                [regions.OUTSIDE, regions.INSIDE]), k2
+    # the chords alone would have misclassified points 1e-6 off the curve
+    assert chord_error > 1e-5
+
+
+def test_a_loaded_curve_needs_its_model(curve, tmp_path):
+    m, c = curve
+    c.save(tmp_path / "c.json")
+    d = Branch.load(tmp_path / "c.json")
+    k2 = 0.5 * (c.values("k2")[3] + c.values("k2")[4])
+    with pytest.raises(ModelError, match="model="):
+        regions.classify(d, k2, 5.0)
+    assert np.array_equal(regions.crossings(d, k2, model=m), regions.crossings(c, k2))
+    # at a traced point itself the crossing is that point (no solve, no model needed)
+    assert regions.crossings(d, float(c.values("k2")[3]))[0] == c.values("Omega2")[3]
