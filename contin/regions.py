@@ -23,6 +23,10 @@ from .errors import ContinError, ModelError
 
 INSIDE, OUTSIDE, UNKNOWN = 1, 0, -1
 
+#: A crossing solved from a chord must project onto that chord within this fraction of its
+#: length beyond either end (else it belongs to another piece of the curve: UNKNOWN).
+CHORD_SLACK = 0.25
+
 
 class _Solver:
     """The curve's defining system with its first free parameter held: the fold
@@ -73,35 +77,50 @@ class _Solver:
             return np.nan
         yi = np.concatenate([c.U[i], P[i, [ka, kb]]])
         yj = np.concatenate([c.U[i + 1], P[i + 1, [ka, kb]]])
-        if not (np.all(np.isfinite(z)) and np.max(np.abs(z - y0)) <= np.max(np.abs(yj - yi))):
+        if not np.all(np.isfinite(z)):
+            return np.nan
+        # on this piece of the curve, not on another arm (near a turn back in `a` the held
+        # system is nearly singular and Newton's method may jump): close to the start and
+        # projecting onto the chord between the two points
+        d = yj - yi
+        frac = float((z - yi) @ d / (d @ d)) if d @ d > 0 else np.nan
+        if not (np.max(np.abs(z - y0)) <= np.max(np.abs(d)) and -CHORD_SLACK <= frac <= 1 + CHORD_SLACK):
             return np.nan
         return float(z[-1])
 
 
 def crossings(curve: Branch, a: float, model=None) -> np.ndarray:
     """Values of the fold parameter where the curve meets the line ``first free = a``
-    (sorted); NaN for a crossing whose defining system did not converge."""
+    (sorted); a NaN at the end where a crossing could not be solved (Newton's method did
+    not converge, or reached a crossing another piece of the curve gives as well: one of
+    the two is then unaccounted for)."""
     A = curve.values(curve.free[0])
     B = curve.values(curve.free[1])
     solver = None
-    out = []
+    traced, solved = [], []
     for i in range(len(A) - 1):
         a0, a1 = A[i], A[i + 1]
         if a0 == a1:
             if a0 == a:
-                out.append(B[i])
+                traced.append(B[i])
             continue
         if (a0 - a) * (a1 - a) <= 0 and not (a1 == a and i + 1 < len(A) - 1):
             s = (a - a0) / (a1 - a0)
             if s == 0.0 or s == 1.0:
-                out.append(B[i] if s == 0.0 else B[i + 1])      # a traced point: a solution
+                traced.append(B[i] if s == 0.0 else B[i + 1])   # a traced point: a solution
                 continue
             if solver is None:
                 solver = _Solver(curve, model)
-            out.append(solver.at(i, s, float(a)))
-    out = np.array(out, float)
-    return np.sort(np.unique(out[np.isfinite(out)])) if np.all(np.isfinite(out)) else \
-        np.concatenate([np.sort(np.unique(out[np.isfinite(out)])), [np.nan]])
+            solved.append(solver.at(i, s, float(a)))
+    values = np.unique(np.array(traced, float))        # a flat piece meets the line twice
+    solved = np.array(solved, float)
+    lost = not np.all(np.isfinite(solved))
+    solved = np.sort(solved[np.isfinite(solved)])
+    both = np.sort(np.concatenate([values, solved]))
+    if both.size > 1 and solved.size:
+        near = np.diff(both) <= 1e-10 * (1.0 + np.abs(both[1:]))
+        lost |= bool(np.any(near))
+    return np.append(both, np.nan) if lost else both
 
 
 def classify(curve: Branch, a, b, model=None) -> np.ndarray:

@@ -73,6 +73,8 @@ def newton_bracketed(fun: Callable[[float], tuple[float, float]], a: float, b: f
             b, fb = x, fx
         step = fx / dfx if dfx != 0 else float("inf")
         nx = x - step
+        if abs(step) <= xtol and a <= nx <= b:
+            return nx               # a Newton step below the tolerance (or below rounding)
         if not a < nx < b or abs(step) > 0.5 * prev:
             nx = 0.5 * (a + b)              # bisection: Newton would leave the bracket or stall
             step = x - nx

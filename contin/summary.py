@@ -35,10 +35,10 @@ def hermite_extrema(t: np.ndarray, g: np.ndarray, gd: np.ndarray) -> tuple[np.nd
     if g0.size <= SMALL:
         # few intervals: every one at once (masking costs more than it saves)
         _, ok, val = hermite_critical(g0, g1, d0 * h, d1 * h)
-        ok &= cand
+        val = np.where(ok & cand, val, np.nan)
         with np.errstate(invalid="ignore"):
-            v_hi = np.where(ok, val, -np.inf).max(axis=0).max(axis=-1)
-            v_lo = np.where(ok, val, np.inf).min(axis=0).min(axis=-1)
+            v_hi = np.fmax.reduce(np.fmax.reduce(val, axis=0), axis=-1)
+            v_lo = np.fmin.reduce(np.fmin.reduce(val, axis=0), axis=-1)
         return np.fmax(hi, v_hi), np.fmin(lo, v_lo)
     if not cand.any():
         return hi, lo

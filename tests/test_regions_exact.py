@@ -59,3 +59,36 @@ def test_a_loaded_curve_needs_its_model(curve, tmp_path):
     assert np.array_equal(regions.crossings(d, k2, model=m), regions.crossings(c, k2))
     # at a traced point itself the crossing is that point (no solve, no model needed)
     assert regions.crossings(d, float(c.values("k2")[3]))[0] == c.values("Omega2")[3]
+
+
+def test_near_a_turn_of_the_curve_unknown_never_wrong():
+    """The fold curve of x' = mu + a x - x^3 turns back in a at the cusp: mu = +-2 (a/3)^1.5.
+    Near the turn Newton's method with a held may reach the other arm's crossing; such a
+    line is UNKNOWN, never classified wrongly; away from it both crossings are exact."""
+    import math
+
+    from contin import FixedPointObject, HybridModel, Parameter
+    m = HybridModel("cusp", ["x"], [Parameter("mu", 0.0, "", -10, 10), Parameter("a", 1.0, "", -10, 10)])
+    x = m.x[0]
+    mu, a = m.p["mu"], m.p["a"]
+    m.add_mode("flow", [mu + a * x - x ** 3])
+    m.add_object(FixedPointObject("eq", "flow", lambda v: np.array([1.2])))
+    fold = continuation.locate(m, "mu", "fold", obj="eq")
+    c = continuation.fold_curve(m, fold, "a", bounds=(-0.5, 1.5))
+    c.meta["exists_side"] = 1       # inside: an odd number of crossings below (for the test)
+    unknown = 0
+    for av in np.concatenate([np.linspace(0.0009, 0.0115, 40), np.linspace(0.05, 1.4, 30)]):
+        r = 2 * (av / 3) ** 1.5
+        got = regions.crossings(c, float(av))
+        if np.all(np.isfinite(got)):
+            assert got.size == 2 and np.max(np.abs(got - [-r, r])) < 1e-9, av
+        bs = np.array([0.0, 2 * r, -2 * r])
+        cls = regions.classify(c, np.full(3, av), bs)
+        if (cls == regions.UNKNOWN).any():
+            unknown += 1
+            assert (cls == regions.UNKNOWN).all()
+        else:
+            assert cls.tolist() == [regions.INSIDE, regions.OUTSIDE, regions.OUTSIDE], av
+        if av >= 0.05:
+            assert np.all(np.isfinite(got)), av       # away from the turn: solved
+    assert unknown < 15

@@ -127,3 +127,44 @@ def test_settling_orbit_stops_at_rest_not_at_the_state_scale():
     # closed form: |f| = x0 exp(-t) reaches settle * (1 + x0) at t = log(x0 / (settle (1 + x0)))
     t_rest = math.log(x0 / (settle * (1 + x0)))
     assert abs(seg.t[-1] - t_rest) < 1e-6      # (the state-scale threshold would stop at 2.3 s)
+
+
+def test_newton_bracketed_with_rounding_noise_stays_fast():
+    """A guard evaluated with rounding noise (values O(1), noise 2e-16): a Newton step
+    below the tolerance ends the search (it does not bisect down to xtol)."""
+    import random
+    rng = random.Random(2)
+    worst = 0
+    for _ in range(500):
+        t0, h = rng.uniform(0, 1000), rng.uniform(1e-3, 1.0)
+        r = t0 + rng.uniform(0.01, 0.99) * h
+        c = rng.uniform(0.5, 3)
+        f = lambda t: math.sin(c * (t - r)) + rng.uniform(-1, 1) * 2e-16
+        df = lambda t: c * math.cos(c * (t - r))
+        calls = [0]
+
+        def fun(x):
+            calls[0] += 1
+            return f(x), df(x)
+        x = newton_bracketed(fun, t0, t0 + h, f(t0), f(t0 + h), xtol=1e-14 * (1 + t0 + h),
+                             dfb=df(t0 + h))
+        assert t0 <= x <= t0 + h and abs(x - r) <= 1e-11 * (1 + t0)
+        worst = max(worst, calls[0])
+    assert worst <= 10
+
+
+def test_hermite_extrema_small_path_keeps_nan_like_the_masked_one():
+    from contin import summary
+    t = np.array([[0.0, 1.0, 2.0]])
+    g = np.array([[0.0, np.nan, 0.0]])
+    gd = np.array([[1.0, 0.0, -1.0]])
+    small = summary.hermite_extrema(t, g, gd)
+    old = summary.SMALL
+    try:
+        summary.SMALL = -1
+        masked = summary.hermite_extrema(t, g, gd)
+    finally:
+        summary.SMALL = old
+    assert np.isnan(small[0]).all() and np.isnan(small[1]).all()
+    assert np.array_equal(small[0], masked[0], equal_nan=True)
+    assert np.array_equal(small[1], masked[1], equal_nan=True)
