@@ -36,6 +36,10 @@ from .style import save
 
 #: vs of the members (geometric, ratio 1.25 for contin's, 1.5625 for scipy's)
 CONTIN_VS = (0.625, 0.5, 0.4, 0.32, 0.256, 0.2048, 0.131072)
+#: IntegrationOptions.max_steps of a path-A member where the default (768) is not enough:
+#: at vs = 0.131072 the slip segment's mesh needs 729 to 1058 steps along the search,
+#: depending on where it starts (start values 1e-10 apart), so 768 is met or missed by chance
+A_MAX_STEPS = {0.131072: 1536}
 #: path B by contin (the object ``oscillation-creep``: the creep phase its own segment):
 #: (vs, where the search starts: below the fold, where the large oscillation exists)
 CONTIN_B = ((0.32, 7.0), (0.2048, 6.5))
@@ -55,15 +59,18 @@ BASE = {"J1": 374.0, "c1": 42.0, "k1": 473.0, "Tbs": 4000.0, "Tbd": 2000.0}
 
 # ------------------------------------------------------------------ contin
 @cached
-def contin_member(vs: float, q: float, conv: str, start: float, source: str) -> dict:
+def contin_member(vs: float, q: float, conv: str, start: float, source: str,
+                  max_steps: int | None = None) -> dict:
     """contin's fold of cycles of the ``oscillation`` at ``eps = q vs^2``, sought upwards
-    from ``Omega2 = start`` (below the fold: the large oscillation exists there)."""
+    from ``Omega2 = start`` (below the fold: the large oscillation exists there); default
+    integration options but ``max_steps`` if given."""
     from contin import IntegrationOptions, continuation
     from contin.models import drillstring_smooth
     eps = q * vs * vs
     m = drillstring_smooth.pendulum(conv, eps=eps, vs=vs, Omega2=start)
+    integ = IntegrationOptions(max_steps=max_steps) if max_steps else None
     sp = continuation.locate(m, "Omega2", label="cycle-fold", obj="oscillation",
-                             bounds=(start, 7.0))
+                             bounds=(start, 7.0), integration=integ)
     return {"vs": vs, "eps": eps, "Omega2": sp.value, "psi": float(sp.u[0]),
             "period": sp.summary["period"], "bit_speed_max": sp.summary["bit_speed_max"]}
 
@@ -218,7 +225,8 @@ def numbers(quick: bool = False) -> dict:
     vss = QUICK_VS if quick else CONTIN_VS
     N["contin_A"], start = [], START
     for vs in vss:                    # the fold rises as vs falls: start below the last one
-        N["contin_A"].append(contin_member(vs, PATHS["A"], "physical", start, SOURCE))
+        N["contin_A"].append(contin_member(vs, PATHS["A"], "physical", start, SOURCE,
+                                           A_MAX_STEPS.get(vs)))
         start = N["contin_A"][-1]["Omega2"] - 0.1
     pr = contin_member(vss[0], PATHS["A"], "printed", START, SOURCE)
     N["printed_check"] = {"vs": vss[0], "physical": N["contin_A"][0]["Omega2"], "printed": pr["Omega2"]}
