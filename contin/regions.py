@@ -51,7 +51,11 @@ class _Solver:
             raise ModelError(f"regions: the curve has unknowns {', '.join(curve.unknown_names)}, "
                              f"object {curve.object} has {', '.join(prob.unknown_names)}")
         self.prob, self.curve, self.pinned = prob, curve, [names.index(monitor)]
-        self.order = [curve.parameter_names.index(n) for n in prob.model.parameters]
+        # the curve's parameters in the problem's order, and the two free ones' places
+        order = [curve.parameter_names.index(n) for n in prob.model.parameters]
+        self.P = curve.P[:, order]
+        self.names = list(prob.model.parameters)
+        self.ka, self.kb = self.names.index(curve.free[0]), self.names.index(curve.free[1])
         self.pal, self.lock, self.opts = pal, LOCK, ContinuationOptions()
 
     def at(self, i: int, s: float, a: float) -> float:
@@ -60,10 +64,7 @@ class _Solver:
         method does not converge or lands farther from that start than the two points are
         from each other (another part of the curve)."""
         from .system import System
-        c = self.curve
-        P = c.P[:, self.order]
-        names = list(self.prob.model.parameters)
-        ka, kb = names.index(c.free[0]), names.index(c.free[1])
+        c, P, names, ka, kb = self.curve, self.P, self.names, self.ka, self.kb
         u0 = (1 - s) * c.U[i] + s * c.U[i + 1]
         p0 = (1 - s) * P[i] + s * P[i + 1]
         p0[ka] = a
@@ -94,6 +95,10 @@ def crossings(curve: Branch, a: float, model=None) -> np.ndarray:
     (sorted); a NaN at the end where a crossing could not be solved (Newton's method did
     not converge, or reached a crossing another piece of the curve gives as well: one of
     the two is then unaccounted for)."""
+    return _crossings(curve, a, lambda: _Solver(curve, model))
+
+
+def _crossings(curve: Branch, a: float, make_solver) -> np.ndarray:
     A = curve.values(curve.free[0])
     B = curve.values(curve.free[1])
     solver = None
@@ -110,7 +115,7 @@ def crossings(curve: Branch, a: float, model=None) -> np.ndarray:
                 traced.append(B[i] if s == 0.0 else B[i + 1])   # a traced point: a solution
                 continue
             if solver is None:
-                solver = _Solver(curve, model)
+                solver = make_solver()
             solved.append(solver.at(i, s, float(a)))
     values = np.unique(np.array(traced, float))        # a flat piece meets the line twice
     solved = np.array(solved, float)
@@ -137,8 +142,14 @@ def classify(curve: Branch, a, b, model=None) -> np.ndarray:
                          "from a fold located on a one-parameter branch)")
     a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
     out = np.full(a.shape, UNKNOWN, int)
+    solver = []                             # one for every line, built when first needed
+
+    def make_solver() -> _Solver:
+        if not solver:
+            solver.append(_Solver(curve, model))
+        return solver[0]
     for ai in np.unique(a):
-        c = crossings(curve, float(ai), model)
+        c = _crossings(curve, float(ai), make_solver)
         if c.size == 0 or not np.all(np.isfinite(c)):
             continue
         sel = a == ai

@@ -168,3 +168,42 @@ def test_hermite_extrema_small_path_keeps_nan_like_the_masked_one():
     assert np.isnan(small[0]).all() and np.isnan(small[1]).all()
     assert np.array_equal(small[0], masked[0], equal_nan=True)
     assert np.array_equal(small[1], masked[1], equal_nan=True)
+
+
+@pytest.mark.parametrize("backward", [False, True])
+def test_crossings_are_placed_by_newton_with_the_probed_rate(backward):
+    """The crossing is placed from the probe's rate of the right guard (a wrong slot or
+    sign would fall back to bisection: some 40 stepper calls to 1e-14); the model has a
+    surface the mode does not watch, and the swing is run backwards too."""
+    w, a, v0 = 2.0, 0.3, 1.0
+    m = _oscillator()
+    vals = dict(m.values, w=w, a=a)
+    fx = simulate._fns(m, "swing")
+    sgn = -1.0 if backward else 1.0
+    real = fx.stepper(sgn)
+    calls = []
+
+    class Counting:
+        def __call__(self, xh, p):
+            calls.append(float(xh[-1]))
+            return real(xh, p)
+    fx._steppers[sgn] = Counting()
+    try:
+        t_exact = math.asin(a * w / v0) / w
+        if backward:
+            # backwards from (0, v0): x(s) = -(v0/w) sin(w s) in backward time s; x comes
+            # back up through a (rising in the integration's time) at s = (pi + asin(a w/v0))/w
+            seg = simulate.segment(m, "swing", np.array([0.0, v0]), vals, 100.0, backward=True,
+                                   surface="wall", direction=+1, rtol=1e-12, atol=1e-12)
+            assert seg.ended_on == "wall"
+            assert abs(-seg.t[-1] - (math.pi + math.asin(a * w / v0)) / w) < 1e-11
+        else:
+            calls.clear()
+            seg = simulate.segment(m, "swing", np.array([0.0, v0]), vals, 100.0,
+                                   rtol=1e-12, atol=1e-12)
+            assert seg.ended_on == "wall" and abs(seg.t[-1] - t_exact) < 1e-11
+    finally:
+        fx._steppers[sgn] = real
+    # the steps, plus a handful for the crossing (bisection to 1e-14 alone would be ~40)
+    accepted = len(seg.t) - 1
+    assert len(calls) - accepted <= 8, (len(calls), accepted)
