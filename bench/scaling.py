@@ -5,25 +5,35 @@ the model.
   50, 200 and 800 points: per-point and marginal cost, memory.
 * ``elements``: the lumped drill-string (``contin.models.lumped_drillstring``) with
   N = 1, 2, 4, 8, 16 elements (2N states): the time to build the model and the problem, the
-  cost per branch point (Omega2 from 3 to the fold) and per fold located (from Omega2 = 3),
-  all against N, with the exponent of a least-squares fit ``cost ~ N^a``; the target is
-  ``a <= 2`` (no faster than the state dimension squared).  Every N runs with
-  ``CONTIN_COMPILE=off`` (CasADi's virtual machine for all, so the sizes compare alike and
-  no background compilation runs during the timings), and each is profiled (cProfile):
+  cost per branch point (12 points of Omega2 from 3) and per fold located (from Omega2 =
+  3), all against N, with the exponent of a least-squares fit ``cost ~ N^a``; the target is
+  ``a <= 2`` (no faster than the state dimension squared).  Variants
+  (``CONTIN_BENCH_SCALING_VARIANTS``, default ``compiled,default,explicit``):
+
+  - ``compiled``: what a user's second run gets.  A first child runs the jobs with
+    ``CONTIN_COMPILE=sync`` in a cache folder of its own (every function it needs compiled
+    in the foreground: its wall time is the cold cost), a second child measures them with
+    that cache (compiled kernels and step blocks loaded, nothing left to compile);
+  - ``default``, ``explicit``: ``CONTIN_COMPILE=off`` (CasADi's virtual machine for every
+    function: a first run before its compilations are done), the engine's own integration
+    and explicit steps throughout; also ``stiff`` (the semi-implicit scheme throughout) and
+    either flow form forced (``explicit-stepwise``, ``explicit-unrolled``) on request.
+
+  Each row names the kernel's form (unrolled SX, call-node SX, composed MX with compiled
+  step blocks), times one kernel call at the last point, and is profiled (cProfile):
   kernel evaluations (the fused Newton corrector's CasADi call included), linear algebra,
-  guess simulation, Python.  Variants (``CONTIN_BENCH_SCALING_VARIANTS``, default
-  ``explicit,default``): explicit steps throughout, the engine's own choice, the
-  semi-implicit scheme throughout (``stiff``), and either flow
-  form forced (``explicit-stepwise``, ``explicit-unrolled``); each row names the kernel's
-  form (unrolled SX, call-node SX, composed MX) and times one kernel call at the last point.
-  ``CONTIN_BENCH_CHILD_S`` and ``CONTIN_BENCH_SCALING_S`` bound a child and the section.
+  guess simulation, Python.  ``CONTIN_BENCH_CHILD_S`` and ``CONTIN_BENCH_SCALING_S`` bound a
+  child and the section.
 """
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -85,7 +95,10 @@ def plans():
     fns = [f for f in getattr(big, "_kernels", {{}}).values()]
     ins = [f.n_instructions() for f in fns if f.is_a("SXFunction")]
     out["kernel_instructions"] = max(ins) if ins else None
-    out["kernel_form"] = ",".join(sorted({{"composed (MX)" if f.is_a("MXFunction") else
+    out["kernel_form"] = ",".join(sorted({{("composed (MX), compiled step blocks" if any(
+                                              g.is_a("External") for g in f.find_functions()) else
+                                           "composed (MX)") if f.is_a("MXFunction") else
+                                          "compiled" if f.is_a("External") else
                                           "call nodes (SX)" if f.find_functions() else "unrolled (SX)"
                                           for f in fns}}))
     kern = big._kernels.get(((m.index("Omega2"),), ()))
@@ -127,7 +140,7 @@ try:
     out["fold_value"], out["fold_points"] = f.value, f.index + 1
     out["plan_at_fold"] = plans()
     emit()
-    if out["first_fold_s"] < 30:
+    if out["first_fold_s"] < 60:
         out["fold_s"], f = timed(fcall)
         out["fold_ms"] = out["fold_s"] * 1e3
     emit()
@@ -142,11 +155,14 @@ except Exception as e:
 #: explicit steps beyond ``max_steps``), and either flow form forced
 #: (``IntegrationOptions.form``: "stepwise" composes one step function over the steps,
 #: "unrolled" inlines every step; the engine's choice is per flow, by ``flow.UNROLL_LIMIT``)
-VARIANTS = {"default": {}, "explicit": {"resolution": 99.0}, "stiff": {"resolution": 1e-6},
+VARIANTS = {"compiled": {}, "default": {}, "explicit": {"resolution": 99.0}, "stiff": {"resolution": 1e-6},
             "explicit-stepwise": {"resolution": 99.0, "form": "stepwise"},
             "explicit-unrolled": {"resolution": 99.0, "form": "unrolled"}}
+#: variants run with compiled functions (a priming child first, see the module's docstring);
+#: the others with CONTIN_COMPILE=off
+COMPILED = ("compiled",)
 #: the variants a full run measures (the forced forms on request: CONTIN_BENCH_SCALING_VARIANTS)
-RUN_VARIANTS = tuple(v for v in os.environ.get("CONTIN_BENCH_SCALING_VARIANTS", "explicit,default").split(",")
+RUN_VARIANTS = tuple(v for v in os.environ.get("CONTIN_BENCH_SCALING_VARIANTS", "compiled,default,explicit").split(",")
                      if v in VARIANTS)
 POINTS = 12                           # points per measured branch (from Omega2 = 3)
 CHILD_TIMEOUT = float(os.environ.get("CONTIN_BENCH_CHILD_S", 240.0))   # s per child (one N, one variant)
@@ -172,12 +188,24 @@ def elements(ctx: Context) -> dict[str, Any]:
                 row["error"] = "skipped: a smaller N of this variant did not finish"
                 rows.append(row)
                 continue
-            log(f"scaling: N = {N}, {variant} integration")
+            log(f"scaling: N = {N}, {variant}")
             code = CHILD.format(root=str(ROOT), N=N, variant=variant, points=POINTS, start=START,
                                 integ=VARIANTS[variant], max_step=ELEMENT_MAX_STEP)
-            r = run_child([sys.executable, "-c", code],
-                          {**os.environ, "CONTIN_COMPILE": "off", "OMP_NUM_THREADS": "1",
-                           "OPENBLAS_NUM_THREADS": "1"}, timeout=CHILD_TIMEOUT, limit_mb=CHILD_MEMORY_MB)
+            env = {**os.environ, "CONTIN_COMPILE": "off", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+            if variant in COMPILED:
+                # a cache folder of this row's own: the priming child compiles what the jobs
+                # need (its wall time is the cold cost), the measuring child loads it
+                cache = tempfile.mkdtemp(prefix=f"contin-scaling-{N}-")
+                env.update(CONTIN_CACHE_DIR=cache, CONTIN_COMPILE="sync")
+                pr = run_child([sys.executable, "-c", code], env, timeout=CHILD_TIMEOUT * 2,
+                               limit_mb=CHILD_MEMORY_MB)
+                row["prime_wall_s"] = pr["wall_s"]
+                row["prime_rc"] = pr["rc"]
+                env["CONTIN_COMPILE"] = "background"
+            r = run_child([sys.executable, "-c", code], env, timeout=CHILD_TIMEOUT, limit_mb=CHILD_MEMORY_MB)
+            if variant in COMPILED:
+                row["compiled_libraries"] = len(list(Path(cache).glob("*.so")))
+                shutil.rmtree(cache, ignore_errors=True)
             got = [ln[7:] for ln in r["stdout"].splitlines() if ln.startswith("RESULT ")]
             if got:
                 row.update(json.loads(got[-1]))
@@ -197,8 +225,13 @@ def elements(ctx: Context) -> dict[str, Any]:
         ok = [r for r in rows if r["variant"] == variant and "ms_per_point" in r]
         fits[variant] = {key: fit_exponent([r["N"] for r in ok if key in r], [r[key] for r in ok if key in r])
                          for key in ("ms_per_point", "fold_ms", "build_problem_s", "first_branch_s",
-                                     "kernel_ms", "rss_peak_mb")}
-    return {"start": START, "max_step": ELEMENT_MAX_STEP, "points": POINTS, "CONTIN_COMPILE": "off",
+                                     "kernel_ms", "rss_peak_mb", "prime_wall_s")}
+        # without N = 1 (the pendulum itself: no internal mode, 12 unrolled steps a segment)
+        fits[variant]["from N=2"] = {key: fit_exponent([r["N"] for r in ok if key in r and r["N"] > 1],
+                                                       [r[key] for r in ok if key in r and r["N"] > 1])
+                                     for key in ("ms_per_point", "fold_ms")}
+    return {"start": START, "max_step": ELEMENT_MAX_STEP, "points": POINTS,
+            "CONTIN_COMPILE": {v: ("sync, then loaded" if v in COMPILED else "off") for v in variants},
             "rows": rows, "exponents": fits, "variants": variants}
 
 
@@ -248,7 +281,8 @@ def report(r: dict[str, Any]) -> list[str]:
         L.append("")
         L.append(f"(scaling) lumped drill-string, N elements (2N states): {el['points']} branch points from Omega2 = "
                  f"{el['start']:g} (max_step {el['max_step']}), one fold located from there; one child process per "
-                 f"row, CONTIN_COMPILE=off (virtual machine for every N)")
+                 f"row; compiled: the jobs run once with CONTIN_COMPILE=sync in a cache of the row's own (prime), "
+                 f"then measured with that cache; the other variants CONTIN_COMPILE=off (virtual machine)")
         L.append(f"{'N':>3} {'integration':<9} {'model':>8} {'problem':>8} {'1st branch':>10} {'per point':>10} "
                  f"{'Newton':>6} {'1st fold':>9} {'fold':>9} {'pts':>4} {'fold Omega2':>14} {'RSS':>8}  plan at the fold")
         for x in el["rows"]:
@@ -263,6 +297,9 @@ def report(r: dict[str, Any]) -> list[str]:
                      f"{g('fold_ms', fmt_ms):>9} {x.get('fold_points', '-'):>4} "
                      f"{'-' if fv is None else f'{fv:.11f}':>14} {x.get('child_rss_peak_mb', 0):>5.0f} MB  "
                      f"{','.join(x.get('plan_at_fold') or x.get('plan') or [])}{kernel_size(x)}")
+            if x.get("prime_wall_s") is not None:
+                L.append(f"      prime (cold: build and compile, then the same jobs) {fmt_t(x['prime_wall_s'])}, "
+                         f"{x.get('compiled_libraries', 0)} libraries")
             if "error" in x:
                 L.append(f"      ({x['error']})")
         fmt_a = lambda a: "-" if a is None else f"{a:.2f}"
@@ -271,6 +308,10 @@ def report(r: dict[str, Any]) -> list[str]:
                      f"a = {fmt_a(ex.get('fold_ms'))}, problem build a = {fmt_a(ex.get('build_problem_s'))}, "
                      f"first branch (kernels built) a = {fmt_a(ex.get('first_branch_s'))}, one kernel call "
                      f"a = {fmt_a(ex.get('kernel_ms'))}, peak memory a = {fmt_a(ex.get('rss_peak_mb'))}; target a <= 2")
+            two = ex.get("from N=2", {})
+            L.append(f"   {variant}: the same fit over N >= 2 (N = 1 is the pendulum: no internal mode): per branch "
+                     f"point a = {fmt_a(two.get('ms_per_point'))}, per fold a = {fmt_a(two.get('fold_ms'))}"
+                     + (f"; cold start (prime) a = {fmt_a(ex.get('prime_wall_s'))}" if ex.get("prime_wall_s") else ""))
         for x in el["rows"]:
             if "profile_branch" in x:
                 L.append(f"   N={x['N']:<2} {x['variant']:<9} warm branch {fmt_t(x['profile_branch']['total_s']):>9} "

@@ -63,8 +63,6 @@ import numpy as np
 
 _SOURCE_HASH: str | None = None
 _LOADED: dict[str, ca.Function] = {}
-#: MX functions (the composed kernels of stepwise flows) are cached and compiled too
-CACHES_MX = True
 _WARNED: set[str] = set()
 _DISCARDED: list[str] = []                # entries discarded by this process
 _SPAWNED: list[subprocess.Popen] = []     # background workers this process started
@@ -114,7 +112,7 @@ def source_hash() -> str:
     if _SOURCE_HASH is None:
         h = hashlib.sha256(ca.__version__.encode())
         root = Path(__file__).parent
-        files = [root / "flow.py", root / "model.py", root / "compiled.py"] + \
+        files = [root / "flow.py", root / "model.py", root / "compiled.py", root / "sensitivity.py"] + \
             sorted((root / "problems").glob("*.py")) + sorted((root / "bifurcations").rglob("*.py"))
         for f in files:
             h.update(f.name.encode())

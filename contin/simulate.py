@@ -448,6 +448,11 @@ T_MAX = 1e3
 GUESS_TOL = 1e-9
 #: Natural periods a guess simulation may take to reach its surface.
 GUESS_PERIODS = 300.0
+#: Relative gap between a pass's start and end at which a cycle guess stops repeating the
+#: signature: Newton's method converges from there in one or two more iterations, while
+#: each further pass costs a simulated period (on the lumped drill-string with N = 2 the
+#: internal mode's decay takes 15 passes to 1e-7 and 5 to 1e-5)
+GUESS_SETTLED = 1e-5
 
 
 def _where(model: HybridModel, values: Mapping[str, float]) -> str:
@@ -456,7 +461,7 @@ def _where(model: HybridModel, values: Mapping[str, float]) -> str:
 
 
 def cycle_guess(model: HybridModel, segments: Sequence[tuple[str, str]], x: np.ndarray,
-                values: Mapping[str, float], periods: int = 50, tol: float = 1e-7,
+                values: Mapping[str, float], periods: int = 50, tol: float = GUESS_SETTLED,
                 name: str = "") -> np.ndarray:
     """Unknowns ``[x0_1, T_1, ..., x0_m, T_m]`` of a cycle with signature ``segments``,
     by simulating from ``x``.

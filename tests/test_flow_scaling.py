@@ -9,8 +9,9 @@ lumped drill-string at a size the unrolled form cannot build.
   ``where`` surfaces) and the smooth drill-string's oscillation (a section cycle whose
   monitors differentiate the flow, served by the call-node kernel).
 * Size: the stepwise kernel's expression does not grow with the number of steps.
-* Compiled code: the call-node kernel through ``compiled.cached``; the composed kernel's
-  generated C code, compiled, against the virtual machine.
+* Compiled code: the call-node kernel through ``compiled.cached``; the composed kernel
+  with its step blocks compiled (once per mode, whatever the plan) against the virtual
+  machine.
 * The lumped drill-string: N = 2, the fold located with both forms agrees to 1e-10; N = 8
   (16 states), located in a child process whose peak memory is checked, against a
   brute-force check written here with scipy (``solve_ivp`` of the chain's own right-hand
@@ -235,26 +236,29 @@ def test_call_node_kernel_compiles_through_the_cache(tmp_path, monkeypatch):
 
 
 @needs_cc
-def test_composed_kernel_generates_c(tmp_path):
-    """The composed (MX) kernel generates C code (what ``compiled.build`` does with a
-    function, once ``compiled.cached`` passes MX functions on: see docs/design.md) that
-    compiles and gives the virtual machine's numbers."""
-    m = drillstring.pendulum()
-    prob = continuation.problem(m, "stick-slip", STEPWISE)
-    k = prob.kernel((m.index("Omega2"),))
-    assert k.is_a("MXFunction")
-    fn = ca.Function("composed_kernel", k.mx_in(), k.call(k.mx_in()))
-    fn = ca.Function.deserialize(fn.serialize())
-    cg = ca.CodeGenerator("composed_kernel", {"with_header": False})
-    cg.add(fn)
-    cg.generate(str(tmp_path) + os.sep)
-    c_file = tmp_path / "composed_kernel.c"
-    flags = compiled.flags_for(c_file.stat().st_size)
-    assert flags is not None                          # small enough to compile
-    so = tmp_path / "composed_kernel.so"
-    subprocess.run([compiled._compiler(), "-O0", *compiled.CFLAGS, str(c_file), "-o", str(so), "-lm"],
-                   check=True, timeout=120)
-    lib = ca.external("composed_kernel", str(so))
-    u, p = prob.guess(m.values), m.pvec(m.values)
-    a, b = Evaluator(k)(u, p), Evaluator(lib)(u, p)
-    assert rel(b, a) < 1e-12
+def test_composed_kernel_runs_compiled_step_blocks(tmp_path, monkeypatch):
+    """The composed (MX) kernel is never compiled as a whole: its step blocks (the step and
+    its forward derivative, contin.sensitivity) are, once per mode, keyed by their content,
+    so that another plan of the same model loads them instead of compiling again; with
+    them loaded the kernel gives the virtual machine's numbers."""
+    monkeypatch.setenv("CONTIN_CACHE_DIR", str(tmp_path))
+    m = lumped_drillstring.model(N=2, Omega2=3.0)
+    plans = [(SegmentPlan(36), SegmentPlan(20)), (SegmentPlan(40), SegmentPlan(24))]
+    monkeypatch.setenv("CONTIN_COMPILE", "off")
+    free = (m.index("Omega2"),)
+    vm = [Cycle(m, "stick-slip", STEPWISE, pl).kernel(free) for pl in plans]
+    monkeypatch.setenv("CONTIN_COMPILE", "sync")
+    compiled._LOADED.clear()
+    lib = Cycle(m, "stick-slip", STEPWISE, plans[0]).kernel(free)
+    libs = sorted(tmp_path.glob("*.so"))
+    assert lib.is_a("MXFunction") and len(libs) == 2          # one block per mode (slip, stick)
+    assert any(g.is_a("External") for g in lib.find_functions())
+    compiled._LOADED.clear()
+    lib2 = Cycle(m, "stick-slip", STEPWISE, plans[1]).kernel(free)
+    assert sorted(tmp_path.glob("*.so")) == libs                # the other plan compiled nothing
+    prob = continuation.problem(m, "stick-slip", STEPWISE, plans[0])
+    u = prob.guess(m.values) * (1 + 1e-3 * np.sin(np.arange(prob.n)))
+    p = m.pvec(m.values)
+    for a, b in zip(vm, [lib, lib2]):
+        ya, yb = Evaluator(a)(u, p), Evaluator(b)(u, p)
+        assert np.all(np.isfinite(ya)) and rel(yb, ya) < 1e-12

@@ -24,6 +24,7 @@ import numpy as np
 from .. import compiled
 from ..flow import IntegrationOptions, SegmentPlan, differentiates_lifted, lifting
 from ..model import HybridModel
+from ..sensitivity import composed_flow
 from .segments import Watch, interior_minimum, lower_bound_sx, touching
 
 
@@ -219,33 +220,31 @@ class Problem:
         ``M`` the other monitors: one call, one conversion per Newton step.
         Derivatives are taken only in the directions that are solved for.  A problem
         with stepwise flows (``IntegrationOptions.form``) gets the same outputs from a
-        composed ``MX`` function (:meth:`_composed_kernel`); the others an ``SX``
-        function, compiled through :func:`contin.compiled.cached`.
+        composed ``MX`` function (:meth:`_composed_kernel`, its step blocks compiled);
+        the others an ``SX`` function, compiled through :func:`contin.compiled.cached`.
         """
         key = (tuple(free), tuple(pinned))
         if key not in self._kernels:
             name = "kernel_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
-            stepwise = self.stepwise
-
-            def build() -> ca.Function:
-                fn = self._composed_kernel(name, tuple(free), tuple(pinned)) if stepwise else None
-                if fn is not None:
-                    return fn
-                p = self._p
-                y = ca.vertcat(self._u, *[p[i] for i in free])
-                G, M = _rows(self._F, self._M, pinned)
-                # one Jacobian of the stacked outputs: the forward sweeps through the flow are shared
-                GM = ca.vertcat(G, M)
-                JGM = ca.jacobian(GM, y)
-                ng = G.shape[0]
-                out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]), self._extra)
-                return ca.Function(name, [self._u, p], [out])
-            if not stepwise or getattr(compiled, "CACHES_MX", False):
+            composed = self._composed_kernel(name, tuple(free), tuple(pinned)) if self.stepwise else None
+            if composed is not None:
+                # its step blocks are compiled (contin.sensitivity); the composition is not
+                self._kernels[key] = composed
+            else:
+                def build() -> ca.Function:
+                    p = self._p
+                    y = ca.vertcat(self._u, *[p[i] for i in free])
+                    G, M = _rows(self._F, self._M, pinned)
+                    # one Jacobian of the stacked outputs: the forward sweeps through the flow
+                    # are shared
+                    GM = ca.vertcat(G, M)
+                    JGM = ca.jacobian(GM, y)
+                    ng = G.shape[0]
+                    out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]), self._extra)
+                    return ca.Function(name, [self._u, p], [out])
                 # the compiled kernel is looked up before its expressions are built
                 self._kernels[key] = compiled.cached(build, *self._identity(), f"kernel{key}",
                                                      name=name)
-            else:
-                self._kernels[key] = build()
         return self._kernels[key]
 
     def _lifted_twin(self, marked: bool) -> tuple:
@@ -268,9 +267,10 @@ class Problem:
 
         Each segment's macro steps are composed with ``mapaccum`` of one step function
         (expression size one step, whatever the number of steps); its nodes'
-        sensitivities come from CasADi's forward AD through that composition, in exactly
-        the directions the segment depends on (its start state, its time, the free
-        parameters: vectorised inside the step).  The rest of the problem is an ``SX``
+        sensitivities are carried through the steps in exactly the directions the segment
+        depends on (its start state, its time, the free parameters), by the step's forward
+        derivative in blocks compiled once per mode (:mod:`contin.sensitivity`), so that
+        a new plan needs no compilation.  The rest of the problem is an ``SX``
         function of the unknowns and the lifted nodes, differentiated directly; the chain
         rule joins the two.  None where the problem's expressions differentiate a flow
         themselves (e.g. a monodromy matrix in a monitor), which the lifted form cannot
@@ -307,24 +307,17 @@ class Problem:
         nodes, sens = [], []
         for k, fl in enumerate(used):
             x0, h, dxh = st[3 * k: 3 * k + 3]
-            n = fl.x0.shape[0]
-            a, b, q = ca.MX.sym("x0", n), ca.MX.sym("h"), ca.MX.sym("q", nf)
-            slot = {i: j for j, i in enumerate(free)}
-            pe = ca.vertcat(*[q[slot[i]] if i in slot else P[i] for i in range(p.shape[0])])
-            acc = fl.step.mapaccum(f"steps{k}", fl.steps, [0], [0])
-            H = ca.repmat(b, 1, fl.steps) if fl.weights is None else b * ca.DM(fl.weights).T
-            X, E = acc(a, H, ca.repmat(pe, 1, fl.steps))
-            S = ca.jacobian(ca.vec(X), ca.vertcat(a, b, q))       # nodes in (x0, h, free p)
-            flow = ca.Function(f"flow{k}", [a, b, q, P], [X, E, S])
+            flow = composed_flow(fl.step, fl.steps, fl.weights, free, f"flow{k}")
             Xk, Ek, Sk = flow(x0, h, ca.vertcat(*[P[i] for i in free]), P)
             nodes += [Xk, Ek]
             # d(x0, h, free p)/dy: the start's derivatives, and the identity on the free p
             dy = ca.vertcat(dxh, ca.horzcat(ca.MX(nf, u.shape[0]), ca.MX.eye(nf)))
-            sens.append(ca.mtimes(Sk, dy))
+            sens.append((Sk, dy))
         Gm, Jd, Xm, *Jz = direct(U, P, *nodes)
         J = Jd
-        for Jk, Sk in zip(Jz, sens):
-            J = J + ca.mtimes(Jk, Sk)
+        for Jk, (Sk, dy) in zip(Jz, sens):
+            # the nodes' sensitivities where the outputs depend on them (Jk is sparse)
+            J = J + ca.mtimes(ca.mtimes(Jk, Sk), dy)
         ng = G.shape[0]
         out = ca.vertcat(Gm[:ng], ca.vec(J[:ng, :]), Gm[ng:], ca.vec(J[ng:, :]), Xm)
         return ca.Function(name, [U, P], [out])
