@@ -136,8 +136,17 @@ try:
     out["profile_branch"] = prof
     emit()
     fcall = lambda: continuation.locate_fold(m, "Omega2", integration=integ)
+    # fused corrector steps (one CasADi call each, up to four Newton iterations) per fold
+    from contin import system as _system
+    _fused = [0]
+    _plain_step = _system.System.step
+    def _counted(self, *a, **k):
+        _fused[0] += 1
+        return _plain_step(self, *a, **k)
+    _system.System.step = _counted
     out["first_fold_s"], f = timed(fcall)
     out["fold_value"], out["fold_points"] = f.value, f.index + 1
+    out["fold_fused_steps"] = _fused[0]
     out["plan_at_fold"] = plans()
     emit()
     if out["first_fold_s"] < 60:
@@ -284,7 +293,7 @@ def report(r: dict[str, Any]) -> list[str]:
                  f"row; compiled: the jobs run once with CONTIN_COMPILE=sync in a cache of the row's own (prime), "
                  f"then measured with that cache; the other variants CONTIN_COMPILE=off (virtual machine)")
         L.append(f"{'N':>3} {'integration':<9} {'model':>8} {'problem':>8} {'1st branch':>10} {'per point':>10} "
-                 f"{'Newton':>6} {'1st fold':>9} {'fold':>9} {'pts':>4} {'fold Omega2':>14} {'RSS':>8}  plan at the fold")
+                 f"{'Newton':>6} {'1st fold':>9} {'fold':>9} {'steps':>5} {'fold Omega2':>14} {'RSS':>8}  plan at the fold")
         for x in el["rows"]:
             head = f"{x['N']:>3} {x['variant']:<9}"
             if "points" not in x:
@@ -294,7 +303,7 @@ def report(r: dict[str, Any]) -> list[str]:
             g = lambda k, f=fmt_t: f(x[k]) if x.get(k) is not None else "-"
             L.append(f"{head} {g('build_model_s'):>8} {g('build_problem_s'):>8} {g('first_branch_s'):>10} "
                      f"{g('ms_per_point', fmt_ms):>10} {x['newton_per_point']:>6.2f} {g('first_fold_s'):>9} "
-                     f"{g('fold_ms', fmt_ms):>9} {x.get('fold_points', '-'):>4} "
+                     f"{g('fold_ms', fmt_ms):>9} {x.get('fold_fused_steps', '-'):>5} "
                      f"{'-' if fv is None else f'{fv:.11f}':>14} {x.get('child_rss_peak_mb', 0):>5.0f} MB  "
                      f"{','.join(x.get('plan_at_fold') or x.get('plan') or [])}{kernel_size(x)}")
             if x.get("prime_wall_s") is not None:
