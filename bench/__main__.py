@@ -53,7 +53,16 @@ CLOSE = {
                   "building the problem's expressions (~60-80 ms: the point-data part could be built "
                   "lazily, or the problem's metadata cached beside its libraries)",
     "startup": "see bench/README.md (lean start): what `import contin` pulls in and which imports to defer",
-    "scaling": "see the per-N profile split above (kernel evaluations vs Python vs linear algebra)",
+    "scaling": "kernel evaluations are most of it from N = 4 (profile split above), and one kernel "
+               "call is macro steps x cost of a step (decomposition above): a step costs ~N^2 (the "
+               "flow's derivative in 2N + 2 directions of a field that costs ~N), but the steps grow "
+               "~N because the planner accepts a segment on the error estimate of the lower-order "
+               "tableau entry, 100-100000 times pessimistic on the chain's internal modes (step "
+               "doubling: 48 steps meet the tolerance at N = 4 and 8; bench/README.md); N = 1 has no "
+               "internal mode at all (12 steps, one unrolled kernel) and its fold search is 52 fused "
+               "steps against 84-103 for N >= 2 (the look downwards meets two smooth folds of the "
+               "branch there).  Closing it: accept on a calibrated estimate of the accepted entry, "
+               "checked along the branch",
 }
 
 

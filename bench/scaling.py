@@ -263,6 +263,41 @@ def targets(r: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def plan_steps(plan: list[str] | None) -> int | None:
+    """Macro steps of a problem's plan (``["85e", "98e:1,2,..."]`` -> 183)."""
+    if not plan:
+        return None
+    total = 0
+    for seg in plan:
+        digits = ""
+        for c in seg:
+            if not c.isdigit():
+                break
+            digits += c
+        if not digits:
+            return None
+        total += int(digits)
+    return total
+
+
+def decomposition(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """One kernel call = steps x cost of a step: the fit of each against N (the rows'
+    plans at the fold and the kernel timed there)."""
+    ok = [(x["N"], plan_steps(x.get("plan_at_fold") or x.get("plan")), x.get("kernel_ms"), x.get("fold_fused_steps"))
+          for x in rows if x.get("kernel_ms")]
+    ok = [(N, st, k, f) for N, st, k, f in ok if st]
+    if len(ok) < 2:
+        return {}
+    Ns = [r[0] for r in ok]
+    per_step = [r[2] / r[1] * 1e3 for r in ok]          # us a macro step (all directions)
+    out = {"N": Ns, "steps": [r[1] for r in ok], "us_per_step": per_step,
+           "fold_fused_steps": [r[3] for r in ok],
+           "steps_a": fit_exponent(Ns, [r[1] for r in ok]), "us_per_step_a": fit_exponent(Ns, per_step)}
+    more = [(N, f) for N, _, _, f in ok if f]
+    out["fold_fused_steps_a"] = fit_exponent([m[0] for m in more], [m[1] for m in more]) if len(more) > 1 else None
+    return out
+
+
 def kernel_size(x: dict[str, Any]) -> str:
     n, form, ms = x.get("kernel_instructions"), x.get("kernel_form"), x.get("kernel_ms")
     parts = ([f"largest SX kernel {n:,} instructions"] if n else []) + ([form] if form else []) + \
@@ -321,6 +356,15 @@ def report(r: dict[str, Any]) -> list[str]:
             L.append(f"   {variant}: the same fit over N >= 2 (N = 1 is the pendulum: no internal mode): per branch "
                      f"point a = {fmt_a(two.get('ms_per_point'))}, per fold a = {fmt_a(two.get('fold_ms'))}"
                      + (f"; cold start (prime) a = {fmt_a(ex.get('prime_wall_s'))}" if ex.get("prime_wall_s") else ""))
+        for variant in el.get("variants", []):
+            dec = decomposition([x for x in el["rows"] if x["variant"] == variant])
+            if dec:
+                fa = lambda a: "-" if a is None else f"{a:.2f}"
+                L.append(f"   {variant}: one kernel call = macro steps x cost of a step: steps "
+                         f"{', '.join(map(str, dec['steps']))} (N^{fa(dec['steps_a'])}), a step "
+                         f"{', '.join(f'{v:.3g}' for v in dec['us_per_step'])} us (N^{fa(dec['us_per_step_a'])}); "
+                         f"fused corrector steps per fold {', '.join(str(v) for v in dec['fold_fused_steps'])}"
+                         f" (N^{fa(dec.get('fold_fused_steps_a'))})")
         for x in el["rows"]:
             if "profile_branch" in x:
                 L.append(f"   N={x['N']:<2} {x['variant']:<9} warm branch {fmt_t(x['profile_branch']['total_s']):>9} "
