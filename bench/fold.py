@@ -9,6 +9,8 @@ from bench.common import (TARGETS, Context, Table, fmt_e, fmt_t, fmt_x, once, re
                           timing, traced_peak_mb, warm_up)
 
 NAME = "fold"
+#: timed calls of the fold (after the untimed first one)
+FOLD_REPEATS = 21
 
 
 def run(ctx: Context) -> dict[str, Any]:
@@ -16,7 +18,9 @@ def run(ctx: Context) -> dict[str, Any]:
     m = ctx.model
     call = lambda: continuation.locate_fold(m, "Omega2")
     first, f, waited = warm_up(call, ctx.quick)
-    ts, f = repeat(call, ctx.repeats)
+    # a fold takes ~3 ms: the first calls after the first one are 10-30 % slower (a median
+    # of 5 moved by 0.4 ms between runs minutes apart), so the median is over FOLD_REPEATS
+    ts, f = repeat(call, ctx.repeats if ctx.quick else max(ctx.repeats, FOLD_REPEATS))
     peak = traced_peak_mb(call)
     ctx.fold = f
     c = {
