@@ -53,16 +53,14 @@ CLOSE = {
                   "building the problem's expressions (~60-80 ms: the point-data part could be built "
                   "lazily, or the problem's metadata cached beside its libraries)",
     "startup": "see bench/README.md (lean start): what `import contin` pulls in and which imports to defer",
-    "scaling": "kernel evaluations are most of it from N = 4 (profile split above), and one kernel "
-               "call is macro steps x cost of a step (decomposition above): a step costs ~N^2 (the "
-               "flow's derivative in 2N + 2 directions of a field that costs ~N), but the steps grow "
-               "~N because the planner accepts a segment on the error estimate of the lower-order "
-               "tableau entry, 100-100000 times pessimistic on the chain's internal modes (step "
-               "doubling: 48 steps meet the tolerance at N = 4 and 8; bench/README.md); N = 1 has no "
-               "internal mode at all (12 steps, one unrolled kernel) and its fold search is 52 fused "
-               "steps against 84-103 for N >= 2 (the look downwards meets two smooth folds of the "
-               "branch there).  Closing it: accept on a calibrated estimate of the accepted entry, "
-               "checked along the branch",
+    "scaling": "kernel evaluations are most of it from N = 4 (profile split above); one kernel call "
+               "is macro steps x cost of a step (decomposition above): a step costs ~N^2 (the "
+               "flow's derivative in 2N + 2 directions of a field that costs ~N) and the steps grow "
+               "~N with the chain's fastest internal mode (|eigenvalue| 1.1 to 69 for N = 1..16), "
+               "resolved to the tolerance of the lower-order tableau entry (2-4x pessimistic); N = 1 "
+               "has no internal mode (12 steps a segment).  Closing it needs steps independent of N "
+               "(the semi-implicit scheme with meshes at the transients, acceptance on the accepted "
+               "entry's error): bench/README.md, session 5",
 }
 
 
@@ -165,9 +163,12 @@ def closing(res: dict[str, Any]) -> list[str]:
         L.append("closing note: where the missed ones lose their time and what would close them")
         prof = res.get("profile") or {}
         from bench.profile import split_text
+        said: set[str] = set()
         for t in missed:
             key = t.get("note") or ""
-            L.append(f" - {t['name']}: {CLOSE.get(key, 'see the section above')}")
+            text = CLOSE.get(key, "see the section above") if key not in said else "as above"
+            said.add(key)
+            L.append(f" - {t['name']}: {text}")
             p = prof.get({"branch": "branch", "fold": "branch", "fold_curve": "fold_curve"}.get(key, ""), {})
             if p.get("split"):
                 L.append(f"     profile ({'warm branch' if key != 'fold_curve' else 'warm fold curve'}): "
