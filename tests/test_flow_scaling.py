@@ -128,6 +128,38 @@ def test_meshed_plans_compose_as_they_unroll():
         assert rel(x, y) < 1e-12
 
 
+@pytest.mark.parametrize("per_block", [1, 2])
+def test_sensitivity_blocks_of_fewer_directions_give_the_same_kernel(monkeypatch, per_block):
+    """The nodes' sensitivities in blocks of fewer directions than the segment has (the
+    pendulum's fold-curve kernel: 2 states + time + 2 free parameters = 5 directions; blocks
+    of 1, and of 2 with a padded third block) equal the unrolled kernel's."""
+    from contin import sensitivity
+    m = drillstring.pendulum()
+    plan = (SegmentPlan(12), SegmentPlan(12))
+    step_cost = continuation.problem(m, "stick-slip", STEPWISE, plan)._lifted_twin(False)[1][0].step.n_instructions()
+    monkeypatch.setattr(sensitivity, "BLOCK_INSTRUCTIONS", int(step_cost * (1 + sensitivity.BLOCK_SLOPE * per_block)) + 1)
+    assert sensitivity.block_size(step_cost, 5) == per_block
+    free, pinned = (m.index("Omega2"), m.index("k2")), (0,)
+    a = Cycle(m, "stick-slip", UNROLLED, plan).kernel(free, pinned)
+    b = Cycle(m, "stick-slip", STEPWISE, plan).kernel(free, pinned)
+    blocks = [g for g in b.find_functions() if g.name().startswith(f"sens{per_block}_")]
+    assert b.is_a("MXFunction") and blocks
+    prob = continuation.problem(m, "stick-slip", UNROLLED, plan)
+    u = prob.guess(m.values) * (1 + 1e-3 * np.sin(np.arange(prob.n)))
+    pv = m.pvec(m.values)
+    ya, yb = Evaluator(a)(u, pv), Evaluator(b)(u, pv)
+    assert np.any(ya != 0) and rel(yb, ya) < 1e-12
+
+
+def test_block_size_evens_out_the_blocks():
+    from contin.sensitivity import BLOCK_INSTRUCTIONS, block_size
+    assert block_size(100, 6) == 6                    # small steps: all directions at once
+    assert block_size(BLOCK_INSTRUCTIONS * 2, 34) == 1   # a step above the budget: one at a time
+    k = block_size(8_800, 18)                         # the lumped chain at N = 8
+    assert 1 <= k <= 18 and 8_800 * (1 + 1.9 * k) <= BLOCK_INSTRUCTIONS * 1.01
+    assert -(-18 // k) * k - 18 < -(-18 // k)         # padding below one direction a block
+
+
 def test_stepwise_expression_does_not_grow_with_the_steps():
     m = drillstring.pendulum()
     sizes = []
