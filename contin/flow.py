@@ -285,10 +285,34 @@ def sparse_solver(A: ca.SX) -> Callable[[ca.SX], ca.SX]:
     """
     n = A.shape[0]
     sp = A.sparsity()
-    sp_v, sp_r, prinv, pc = sp.qr_sparse(True)
-    if sp_v.size1() != n or A.shape[1] != n:        # structurally singular: no sparse factors
+    fns = _sparse_qr(sp) if A.shape[1] == n else None
+    if fns is None:                                  # structurally singular: no sparse factors
         return lambda b: ca.solve(A, b)
-    a_ci, a_row, nz_a = sp.colind(), sp.row(), A.nonzeros()
+    factor, apply = fns
+    V, beta, R = factor(ca.vertcat(*A.nonzeros()))
+    return lambda b: apply(V, beta, R, ca.SX(b))
+
+
+#: the factorisation and the solve of sparse_solver, as SX functions, per sparsity pattern
+#: (built once: a semi-implicit step factors one pattern for every substep length and solves
+#: with it n + 1 times, and calling a function inlines in C++ instead of in Python)
+_SPARSE_QR: dict[tuple, tuple[ca.Function, ca.Function] | None] = {}
+
+
+def _sparse_qr(sp: ca.Sparsity) -> tuple[ca.Function, ca.Function] | None:
+    """``(factor, apply)`` for the pattern ``sp``: ``factor(nz) -> (V, beta, R)`` from the
+    matrix's nonzeros, ``apply(V, beta, R, b) -> A^{-1} b``; None if ``sp`` is structurally
+    singular."""
+    key = (sp.size1(), sp.size2(), tuple(sp.colind()), tuple(sp.row()))
+    if key in _SPARSE_QR:
+        return _SPARSE_QR[key]
+    n = sp.size1()
+    sp_v, sp_r, prinv, pc = sp.qr_sparse(True)
+    if sp_v.size1() != n:
+        _SPARSE_QR[key] = None
+        return None
+    a = ca.SX.sym("a", sp.nnz())
+    a_ci, a_row, nz_a = sp.colind(), sp.row(), [a[k] for k in range(sp.nnz())]
     v_ci, v_row = sp_v.colind(), sp_v.row()
     r_ci, r_row = sp_r.colind(), sp_r.row()
     V: list = [None] * sp_v.nnz()
@@ -320,27 +344,31 @@ def sparse_solver(A: ca.SX) -> Callable[[ca.SX], ca.SX]:
         V[first] = v0 + sg * s
         beta[c] = 1 / (s * (s + sg * v0))              # 2 / |v|^2
         R.append(-sg * s)                              # H x = -sign(x_0) |x| e_0
-
-    def solve(b: ca.SX) -> ca.SX:
-        b = ca.SX(b)
-        w: list = [0] * n
-        for c in range(n):
-            w[prinv[c]] = b[c]
-        for c in range(n):                             # Q^T b
-            vs = range(v_ci[c], v_ci[c + 1])
-            alpha = beta[c] * _dot([V[j] for j in vs], [w[v_row[j]] for j in vs])
-            for j in vs:
-                w[v_row[j]] = w[v_row[j]] - alpha * V[j]
-        for c in range(n - 1, -1, -1):                 # R^{-1} (diagonal last in each column)
-            last = r_ci[c + 1] - 1
-            w[c] = w[c] / R[last]
-            for k in range(r_ci[c], last):
-                w[r_row[k]] = w[r_row[k]] - R[k] * w[c]
-        out: list = [0] * n
-        for c in range(n):
-            out[pc[c]] = w[c]
-        return ca.vertcat(*out)
-    return solve
+    col = lambda xs: ca.vertcat(*[ca.SX(e) for e in xs]) if xs else ca.SX(0, 1)
+    factor = ca.Function("sparse_qr", [a], [col(V), col(beta), col(R)])
+    Vs, Bs, Rs, b = (ca.SX.sym(nm, k) for nm, k in (("V", len(V)), ("beta", n), ("R", len(R)), ("b", n)))
+    V = [Vs[k] for k in range(len(V))]
+    beta = [Bs[k] for k in range(n)]
+    R = [Rs[k] for k in range(len(R))]
+    w: list = [0] * n
+    for c in range(n):
+        w[prinv[c]] = b[c]
+    for c in range(n):                                 # Q^T b
+        vs = range(v_ci[c], v_ci[c + 1])
+        alpha = beta[c] * _dot([V[j] for j in vs], [w[v_row[j]] for j in vs])
+        for j in vs:
+            w[v_row[j]] = w[v_row[j]] - alpha * V[j]
+    for c in range(n - 1, -1, -1):                     # R^{-1} (diagonal last in each column)
+        last = r_ci[c + 1] - 1
+        w[c] = w[c] / R[last]
+        for k in range(r_ci[c], last):
+            w[r_row[k]] = w[r_row[k]] - R[k] * w[c]
+    out: list = [0] * n
+    for c in range(n):
+        out[pc[c]] = w[c]
+    apply = ca.Function("sparse_qr_solve", [Vs, Bs, Rs, b], [col(out)])
+    _SPARSE_QR[key] = (factor, apply)
+    return factor, apply
 
 
 def _dot(a: list, b: list):

@@ -34,6 +34,8 @@ from . import compiled
 BLOCK_INSTRUCTIONS = 60_000
 #: instructions of a step's derivative in k directions, about (1 + BLOCK_SLOPE k) steps
 BLOCK_SLOPE = 1.9
+#: the blocks this process has built or loaded, by (step content, k, compile mode, cache)
+_BLOCKS: dict[tuple, ca.Function] = {}
 
 
 def block_size(step_instructions: int, directions: int) -> int:
@@ -61,7 +63,11 @@ def sensitivity_block(step: ca.Function, k: int) -> ca.Function:
         return ca.Function(name, [x, h, p, dx, dh, dp], [x1, err, dx1])
 
     content = hashlib.sha256(step.serialize().encode()).hexdigest()
-    return compiled.cached(build, "sensitivity-block", content, str(k), name=name)
+    key = (content, k, compiled.mode(), str(compiled.cache_dir()))
+    if key not in _BLOCKS:
+        # once per process: every plan's kernel of the mode calls the same block
+        _BLOCKS[key] = compiled.cached(build, "sensitivity-block", content, str(k), name=name)
+    return _BLOCKS[key]
 
 
 def composed_flow(step: ca.Function, steps: int, weights: list[float] | None,

@@ -448,11 +448,15 @@ T_MAX = 1e3
 GUESS_TOL = 1e-9
 #: Natural periods a guess simulation may take to reach its surface.
 GUESS_PERIODS = 300.0
-#: Relative gap between a pass's start and end at which a cycle guess stops repeating the
-#: signature: Newton's method converges from there in one or two more iterations, while
-#: each further pass costs a simulated period (on the lumped drill-string with N = 2 the
-#: internal mode's decay takes 15 passes to 1e-7 and 5 to 1e-5)
+#: Relative distance from the orbit at which a cycle guess stops repeating the signature
+#: (Newton's method converges from there in one or two more iterations, while each further
+#: pass costs a simulated period).  The distance is estimated from the gap between a pass's
+#: start and end and the ratio rho of successive gaps, gap / (1 - rho) (a slowly attracting
+#: orbit is farther than its gap says); the first pass, with no ratio yet, stops only at a
+#: gap of GUESS_FIRST.  On the lumped drill-string with N = 2 (rho about 0.3) this takes 12
+#: passes where a gap of 1e-7 took 15.
 GUESS_SETTLED = 1e-5
+GUESS_FIRST = 1e-7
 
 
 def _where(model: HybridModel, values: Mapping[str, float]) -> str:
@@ -466,8 +470,9 @@ def cycle_guess(model: HybridModel, segments: Sequence[tuple[str, str]], x: np.n
     """Unknowns ``[x0_1, T_1, ..., x0_m, T_m]`` of a cycle with signature ``segments``,
     by simulating from ``x``.
 
-    Repeats the signature until the start state repeats to ``tol`` (a stable orbit is
-    approached; an unstable one is left to Newton's method from the first pass).
+    Repeats the signature until the start state's estimated distance from the orbit is
+    below ``tol`` relative (see :data:`GUESS_SETTLED`: a stable orbit is approached; an
+    unstable one is left to Newton's method from the first pass).
 
     Raises
     ------
@@ -478,7 +483,7 @@ def cycle_guess(model: HybridModel, segments: Sequence[tuple[str, str]], x: np.n
     if x.shape != (len(model.state_names),) or not np.all(np.isfinite(x)):
         raise NoSolution(f"no {name} cycle at {_where(model, values)}: its guess must be a finite "
                          f"state of {len(model.state_names)} components, got {x!r}")
-    first = None
+    first, prev = None, None
     for _ in range(periods):
         u = []
         start = x.copy()
@@ -499,10 +504,16 @@ def cycle_guess(model: HybridModel, segments: Sequence[tuple[str, str]], x: np.n
             u += list(x) + [seg.t[-1] - seg.t[0]]
             _, x = next_state(model, mode, exit, seg.x[:, -1], values)
         gap = float(np.max(np.abs(x - start)))
+        scale = 1 + np.max(np.abs(x))
         if first is None:
             first, gap0 = np.array(u), gap
-        if gap <= tol * (1 + np.max(np.abs(x))):
+        if gap <= GUESS_FIRST * scale:
             return np.array(u)          # a stable orbit, approached
+        if prev is not None and prev > 0 and gap < prev:
+            rho = gap / prev
+            if gap / (1 - rho) <= tol * scale:
+                return np.array(u)      # approached to tol (the passes' contraction rho)
+        prev = gap
     # not approached: the last pass if the passes drew nearer (a slowly attracting orbit),
     # else the one that started at the guess (an unstable orbit: the nearest to it)
     return np.array(u) if gap < gap0 else first

@@ -134,6 +134,7 @@ def test_sensitivity_blocks_of_fewer_directions_give_the_same_kernel(monkeypatch
     pendulum's fold-curve kernel: 2 states + time + 2 free parameters = 5 directions; blocks
     of 1, and of 2 with a padded third block) equal the unrolled kernel's."""
     from contin import sensitivity
+    monkeypatch.setenv("CONTIN_COMPILE", "off")      # blocks of these sizes are not for a cache
     m = drillstring.pendulum()
     plan = (SegmentPlan(12), SegmentPlan(12))
     step_cost = continuation.problem(m, "stick-slip", STEPWISE, plan)._lifted_twin(False)[1][0].step.n_instructions()
@@ -158,6 +159,8 @@ def test_block_size_evens_out_the_blocks():
     k = block_size(8_800, 18)                         # the lumped chain at N = 8
     assert 1 <= k <= 18 and 8_800 * (1 + 1.9 * k) <= BLOCK_INSTRUCTIONS * 1.01
     assert -(-18 // k) * k - 18 < -(-18 // k)         # padding below one direction a block
+    # room for 8 directions, 9 wanted: two blocks of 5 (one padded), not 8 + 1 (7 padded)
+    assert block_size(int(BLOCK_INSTRUCTIONS / (1 + 1.9 * 8.5)), 9) == 5
 
 
 def test_stepwise_expression_does_not_grow_with_the_steps():

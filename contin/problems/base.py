@@ -242,7 +242,8 @@ class Problem:
                     ng = G.shape[0]
                     out = ca.vertcat(G, ca.vec(JGM[:ng, :]), M, ca.vec(JGM[ng:, :]), self._extra)
                     return ca.Function(name, [self._u, p], [out])
-                # the compiled kernel is looked up before its expressions are built
+                # the compiled kernel is looked up before its Jacobian is built (a stepwise
+                # problem's lifted twin was built above, to find it needs this fallback)
                 self._kernels[key] = compiled.cached(build, *self._identity(), f"kernel{key}",
                                                      name=name)
         return self._kernels[key]
