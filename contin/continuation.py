@@ -479,9 +479,8 @@ def _dense_watch_function(prob: Problem) -> dict:
     function (compiled like the point data), with its mapped twins by size."""
     fns = prob.__dict__.get("_dense_watch")
     if fns is None:
-        pd = prob.pointdata
-
         def build() -> ca.Function:
+            pd = prob.pointdata
             ins = pd.sx_in()
             H = pd.call(ins)[pd.index_out("H")]
             bounds, c = [], 0
@@ -489,12 +488,12 @@ def _dense_watch_function(prob: Problem) -> dict:
                 v, r, t = H[c:c + n].T, H[c + n:c + 2 * n].T, H[c + 2 * n:c + 3 * n].T
                 bounds.append(lower_bound_sx(t, v, r, w.own_exit))
                 c += 3 * n
-            return ca.Function(pd.name() + "_dense_watch", ins, [H, ca.vertcat(*bounds)],
+            return ca.Function(prob.point_name + "_dense_watch", ins, [H, ca.vertcat(*bounds)],
                                ["u", "p"], ["H", "bounds"])
         # the key names what the function is made of (its builder's source is not hashed)
         fns = prob._dense_watch = {"fn": compiled.cached(
             build, *prob._identity(), "dense watch values and their lower bounds, v1",
-            name=pd.name() + "_dense_watch")}
+            name=prob.point_name + "_dense_watch")}
     return fns
 
 

@@ -82,3 +82,31 @@ def test_second_derivatives_match_finite_differences():
         fd = (jac(y + e) - jac(y - e)) / (2 * e[k])
         for r in range(n):
             assert np.allclose(H[r].reshape(d, d)[:, k], fd[r], rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.skipif(compiled._compiler() is None, reason="no C compiler")
+def test_point_data_is_built_only_on_a_cache_miss(tmp_path, monkeypatch):
+    """A problem builds its point-data function when first used; with its compiled twin in
+    the cache, evaluating point data loads the library and never builds the expression (the
+    CLI's warm path), and the numbers equal the virtual machine's."""
+    from contin.models import drillstring
+    from contin import IntegrationOptions
+    from contin.problems.cycle import Cycle
+    monkeypatch.setenv("CONTIN_CACHE_DIR", str(tmp_path))
+    m = drillstring.pendulum()
+    monkeypatch.setenv("CONTIN_COMPILE", "off")
+    vm = Cycle(m, "stick-slip", IntegrationOptions())
+    assert vm._pointdata is None                       # not built with the problem
+    u = vm.guess(m.values)
+    p = m.pvec(m.values)
+    want = vm.batch_pointdata(u[None, :], p[None, :])
+    assert vm._pointdata is not None and vm.pointdata is vm.pointdata   # built once
+    monkeypatch.setenv("CONTIN_COMPILE", "sync")
+    compiled._LOADED.clear()
+    Cycle(m, "stick-slip", IntegrationOptions()).batch_pointdata(u[None, :], p[None, :])    # compiles it
+    compiled._LOADED.clear()
+    warm = Cycle(m, "stick-slip", IntegrationOptions())
+    got = warm.batch_pointdata(u[None, :], p[None, :])
+    assert warm._pointdata is None                     # loaded by name, not built
+    for a, b in zip(got, want):
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-14)

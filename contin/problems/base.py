@@ -155,30 +155,45 @@ class Problem:
         self.stepwise = any(g.name().startswith("step_") for g in
                             ca.Function("probe", [u, p], [F, M, self._extra]).find_functions())
         self._twin: tuple | None = None
-        orbit = ca.horzcat(*ex.orbit) if ex.orbit else ca.SX(len(model.state_names), 0)
-        times = ca.horzcat(*ex.orbit_time) if ex.orbit_time else ca.SX(1, 0)
         self.segment_samples = [o.shape[1] for o in ex.orbit]
         self.observable_names = list(model.observables)
-        G, Gd = [], []
-        for X, mode in zip(ex.orbit, ex.orbit_modes):
-            obs = observables_function(model, mode)
-            for j in range(X.shape[1]):
-                g, gd = obs(X[:, j], p)
-                G.append(g)
-                Gd.append(gd)
-        nobs = len(self.observable_names)
-        Gm = ca.horzcat(*G) if G and nobs else ca.SX(nobs, orbit.shape[1])
-        Gdm = ca.horzcat(*Gd) if Gd and nobs else ca.SX(nobs, orbit.shape[1])
         dense = ex.dense_watch or []
         self.dense_watch_nodes = [int(v.shape[1]) for _, v, _, _ in dense]
-        interior = ca.vertcat(*[ca.vertcat(v.T, r.T, t.T) for _, v, r, t in dense]) if dense \
-            else ca.SX(0, 1)
-        self.pointdata = ca.Function(f"point_{tag}", ins,
-                                     [orbit, times, Gm, Gdm, ex.stability, interior, errors],
-                                     ["u", "p"], ["X", "t", "G", "Gd", "S", "H", "E"])
+        # the point-data function is built when first used (pointdata): on a warm cache its
+        # compiled twin is found by name without it
+        self.point_name = f"point_{tag}"
+        self._point_parts = (ins, ex.orbit, ex.orbit_time, ex.orbit_modes, ex.stability, dense, errors)
+        self._pointdata: ca.Function | None = None
         self._stiffness: ca.Function | None = None
         self._batched: dict[int, ca.Function] = {}
         self._point_fn: ca.Function | None = None
+
+    @property
+    def pointdata(self) -> ca.Function:
+        """``(u, p) -> (X, t, G, Gd, S, H, E)``: orbit samples and their times, observables
+        and their time derivatives at the samples, the stability matrix, the dense watch
+        values, the segments' error estimates (an SX function, built on first use)."""
+        if self._pointdata is None:
+            ins, orbits, orbit_times, modes, stability, dense, errors = self._point_parts
+            model, p = self._built, ins[1]
+            orbit = ca.horzcat(*orbits) if orbits else ca.SX(len(model.state_names), 0)
+            times = ca.horzcat(*orbit_times) if orbit_times else ca.SX(1, 0)
+            G, Gd = [], []
+            for X, mode in zip(orbits, modes):
+                obs = observables_function(model, mode)
+                for j in range(X.shape[1]):
+                    g, gd = obs(X[:, j], p)
+                    G.append(g)
+                    Gd.append(gd)
+            nobs = len(self.observable_names)
+            Gm = ca.horzcat(*G) if G and nobs else ca.SX(nobs, orbit.shape[1])
+            Gdm = ca.horzcat(*Gd) if Gd and nobs else ca.SX(nobs, orbit.shape[1])
+            interior = ca.vertcat(*[ca.vertcat(v.T, r.T, t.T) for _, v, r, t in dense]) if dense \
+                else ca.SX(0, 1)
+            self._pointdata = ca.Function(self.point_name, ins,
+                                          [orbit, times, Gm, Gdm, stability, interior, errors],
+                                          ["u", "p"], ["X", "t", "G", "Gd", "S", "H", "E"])
+        return self._pointdata
 
     # -- to be provided by subclasses ---------------------------------------------
     def _build(self) -> tuple[ca.SX, Expressions]:
@@ -427,7 +442,8 @@ class Problem:
         interior values for many points in one call; each output has the points
         stacked along columns."""
         if self._point_fn is None:
-            self._point_fn = compiled.cached(self.pointdata, *self._identity(), "pointdata")
+            self._point_fn = compiled.cached(lambda: self.pointdata, *self._identity(), "pointdata",
+                                             name=self.point_name)
         n = U.shape[0]
         # chunks of CHUNK points, the rest in powers of two (a handful of mapped functions
         # serves every branch length, none is evaluated on padding, memory stays bounded)
