@@ -453,7 +453,7 @@ GUESS_PERIODS = 300.0
 #: pass costs a simulated period).  The distance is estimated from the gap between a pass's
 #: start and end and the ratio rho of successive gaps, gap / (1 - rho) (a slowly attracting
 #: orbit is farther than its gap says); the first pass, with no ratio yet, stops only at a
-#: gap of GUESS_FIRST.  On the lumped drill-string with N = 2 (rho about 0.3) this takes 12
+#: gap of GUESS_FIRST (or of a smaller tolerance asked for).  On the lumped drill-string with N = 2 (rho about 0.3) this takes 12
 #: passes where a gap of 1e-7 took 15.
 GUESS_SETTLED = 1e-5
 GUESS_FIRST = 1e-7
@@ -507,7 +507,7 @@ def cycle_guess(model: HybridModel, segments: Sequence[tuple[str, str]], x: np.n
         scale = 1 + np.max(np.abs(x))
         if first is None:
             first, gap0 = np.array(u), gap
-        if gap <= GUESS_FIRST * scale:
+        if gap <= min(GUESS_FIRST, tol) * scale:
             return np.array(u)          # a stable orbit, approached
         if prev is not None and prev > 0 and gap < prev:
             rho = gap / prev
