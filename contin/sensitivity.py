@@ -101,6 +101,6 @@ def composed_flow(step: ca.Function, steps: int, weights: list[float] | None,
     pe = ca.vertcat(*[q[slot[i]] if i in slot else P[i] for i in range(m)])
     w = ca.DM.ones(1, steps) if weights is None else ca.DM(weights).T
     HW = ca.vertcat(b * w, w)
-    S0 = ca.horzcat(ca.MX.zeros(n, 0), ca.MX.eye(n), ca.MX.zeros(n, 1 + nf))
+    S0 = ca.horzcat(ca.MX.eye(n), ca.MX.zeros(n, 1 + nf))      # d x0 / d(x0, h, q)
     X, _, E, ST = acc(a, S0, HW, ca.repmat(pe, 1, steps))
     return ca.Function(name, [a, b, q, P], [X, E, ST.T])
