@@ -330,6 +330,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     mon_prev, watch_prev = M.tolist(), watch[0].tolist()     # the last point's, as floats
     ds = opts.step
     y = y0
+    bend: np.ndarray | None = None      # the branch's curvature, known after the first step
     monitors = system.monitors
     watches = prob.watches
 
@@ -347,9 +348,9 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
             # the whole step (prediction, fused Newton iterations, new tangent) in one call;
             # a step that does not converge there is redone by Python Newton iterations
             z, it, t_new, turn, moved, Mz, Xz, state, last, zmax = system.step(
-                y, t, ds, opts.newton_tol, opts.max_newton)
+                y, t, ds, opts.newton_tol, opts.max_newton, bend)
             if state != 1:
-                y_pred = y + ds * t * s
+                y_pred = predicted(y, t, ds, bend, s)
                 arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)
                 if state == 0 and it >= opts.max_newton:
                     raise ConvergenceError(f"no convergence in {opts.max_newton} iterations")
@@ -518,7 +519,29 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
             ds = min(opts.max_step, ds * 1.5)
         elif it >= 5:
             ds = max(opts.min_step, ds * 0.6)
+        bend = curvature(t, t_new, ds)
         y, t = z, t_new
+
+
+def curvature(t: np.ndarray, t_new: np.ndarray, ds: float) -> np.ndarray | None:
+    """The branch's curvature vector after a step of length ``ds`` that turned the unit
+    tangent from ``t`` to ``t_new`` (scaled unknowns): ``(t_new - t) / ds`` without its
+    component along ``t_new`` (so that the next prediction's offset is normal to the
+    arclength condition's direction and the points solved for are those of the tangent
+    predictor), or None after a step of length 0."""
+    if not ds > 0:
+        return None
+    c = (t_new - t) / ds
+    return c - float(c @ t_new) * t_new
+
+
+def predicted(y: np.ndarray, t: np.ndarray, ds: float, bend: np.ndarray | None,
+              s: np.ndarray) -> np.ndarray:
+    """The prediction of a step: ``y + (ds t + ds^2 bend / 2) s``, second order along the
+    branch where its curvature ``bend`` is known (:func:`curvature`), else the tangent's."""
+    if bend is None:
+        return y + ds * t * s
+    return y + (ds * t + 0.5 * ds * ds * bend) * s
 
 
 def solve_at(system: System, y0: np.ndarray,

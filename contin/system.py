@@ -93,6 +93,7 @@ class System:
         self._kernel = ev
         self._n_active = len(self.active)
         self._stepper: _Buffered | None = None
+        self._no_bend = np.zeros(self.dim)
         self._free_params = [self.model.parameters[n] for n in self.free]
         self._values = self.model.pdict(self.p)
 
@@ -137,10 +138,12 @@ class System:
         e = o + m + m * d
         return G, J, out[o: o + m], out[o + m: e].reshape((m, d), order="F"), out[e:]
 
-    def step(self, y: np.ndarray, t: np.ndarray, ds: float, tol: float, max_iter: int):
+    def step(self, y: np.ndarray, t: np.ndarray, ds: float, tol: float, max_iter: int,
+             bend: np.ndarray | None = None):
         """One pseudo-arclength step from the point ``y`` with unit tangent ``t`` (scaled
         unknowns) and step ``ds``, in one call of one CasADi function: the prediction
-        ``y + ds t s``; up to ``CORRECTOR_ITERATIONS`` Newton iterations on
+        ``y + (ds t + ds^2 bend / 2) s`` (``bend``: the branch's curvature vector, scaled and
+        normal to ``t``, or zero: :func:`pseudo_arclength.predicted`); up to ``CORRECTOR_ITERATIONS`` Newton iterations on
         ``[G(z); t.(z - y_pred)/s] = 0`` (no more than ``max_iter``), each after the first
         only where the test of
         :func:`pseudo_arclength._iterate` (the scaled update, or Deuflhard's estimate of
@@ -161,7 +164,8 @@ class System:
                 cache[key] = _Buffered(self._step_function(CORRECTOR_ITERATIONS))
             self._stepper = cache[key]
         try:
-            out = self._stepper(y, t, ds, self.scale, self.p, tol, max_iter)
+            c = self._no_bend if bend is None else bend
+            out = self._stepper(y, t, ds, c, self.scale, self.p, tol, max_iter)
         except RuntimeError:            # a singular bordered matrix: Python's iterations decide
             return (y, 0, t, 0.0, 0.0, None, None, -1, np.inf, np.inf)
         head = out[:6].tolist()
@@ -191,10 +195,10 @@ class System:
 
     def _step_function(self, iterations: int) -> ca.Function:
         d, n = self.dim, self.n_eq
-        y, t, s = (ca.MX.sym(name, d) for name in ("y", "t", "s"))
+        y, t, c, s = (ca.MX.sym(name, d) for name in ("y", "t", "c", "s"))
         ds, tol, kmax = ca.MX.sym("ds"), ca.MX.sym("tol"), ca.MX.sym("max_iter")
         p = ca.MX.sym("p", len(self.p))
-        y_pred = y + ds * t * s
+        y_pred = y + (ds * t + 0.5 * ds * ds * c) * s
         newton = self._iteration_function()
         v = newton(y_pred, y_pred, t, s, p)
         # the next iteration, or the last one's result unchanged: a switch between two
@@ -237,7 +241,7 @@ class System:
         finite = total < ca.inf
         state = ca.if_else(finite, ca.if_else(conv, 1, 0), -1)
         zmax = ca.mmax(ca.fabs(z / s))
-        return ca.Function("step", [y, t, ds, s, p, tol, kmax],
+        return ca.Function("step", [y, t, ds, c, s, p, tol, kmax],
                            [ca.densify(ca.vertcat(state, count, zmax, body, extra))])
 
     def defect(self, y: np.ndarray) -> float:
