@@ -23,7 +23,7 @@ import numpy as np
 from . import compiled
 from . import pseudo_arclength as pal
 from .branch import Branch, SpecialPoint
-from .errors import ConvergenceError, NoSolution, OptionError, ParameterError
+from .errors import ConvergenceError, ModelError, NoSolution, OptionError, ParameterError
 from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan, _step_function
 from .mesh import equidistributed, merged
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
@@ -312,6 +312,9 @@ def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
     else:
         raise NoSolution(f"no {prob.obj_name} at {where}: the integration does not meet its "
                          f"tolerance after {REFINEMENTS} refinements (IntegrationOptions.tolerance)")
+    kink = prob.kink_at_start(y0[: system.n_u], system.params(y0))
+    if kink:
+        raise ModelError(f"{prob.obj_name} at {where}: {kink}")
     for mon, v in zip(system.monitors, M):
         if mon.terminal and not v > 0:
             raise NoSolution(f"no {prob.obj_name} at {where}: the solution found is virtual "

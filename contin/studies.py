@@ -354,6 +354,12 @@ def _equilibrium(model, obj, values) -> np.ndarray:
         dx = np.linalg.solve(np.asarray(J(x, p), float), -F)
         x = x + dx
         if np.max(np.abs(dx)) <= 1e-13 * (1 + np.max(np.abs(x))):
+            from .problems.fixed_point import region
+            for _, _, expr, msg in region(model, obj.mode):
+                v = float(ca.Function("r", [model.x, model.psym], [expr])(x, p))
+                if not v > 0:
+                    raise ParameterError(f"the equilibrium of {obj.name} is virtual at these "
+                                         f"parameters ({msg}): it cannot be an attractor")
             return x
     raise ParameterError(f"no equilibrium of {obj.name} near its guess")
 

@@ -25,7 +25,7 @@ from .. import compiled
 from ..flow import IntegrationOptions, SegmentPlan, differentiates_lifted, lifting
 from ..model import HybridModel
 from ..sensitivity import composed_flow
-from .segments import Watch, interior_minimum, lower_bound_sx, touching
+from .segments import Watch, interior_minimum, kinks, lower_bound_sx, touching
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +71,11 @@ def observables_function(model: HybridModel, mode: str) -> ca.Function:
 
 #: Points per batched evaluation of point data (a branch of any length reuses one function).
 CHUNK = 64
+
+#: A kink argument of a mode's field within this of 0 (relative to ``1 + |x0|``) at a
+#: segment's start counts as a kink there (:meth:`Problem.kink_at_start`): a solution's
+#: start state lies on its surface to the corrector's tolerance, on either side
+KINK_TOLERANCE = 1e-8
 
 
 class _Batched:
@@ -165,6 +170,7 @@ class Problem:
         self._point_parts = (ins, ex.orbit, ex.orbit_time, ex.orbit_modes, ex.stability, dense, errors)
         self._pointdata: ca.Function | None = None
         self._stiffness: ca.Function | None = None
+        self._kinks: tuple[ca.Function, list] | None = None
         self._batched: dict[int, ca.Function] = {}
         self._point_fn: ca.Function | None = None
 
@@ -412,6 +418,49 @@ class Problem:
     def _segment_start(self, i: int) -> ca.SX:
         """The start state of segment ``i`` as a slice of the unknowns."""
         raise NotImplementedError
+
+    def kink_at_start(self, u: np.ndarray, p: np.ndarray) -> str | None:
+        """Why the problem's Jacobian would be wrong at ``(u, p)``, or None: a segment whose
+        mode's vector field is not differentiable at the segment's start state (an argument
+        of ``fabs``, ``sign``, ``sqrt``, ``fmin``/``fmax``, a comparison or ``copysign`` in the
+        field vanishes there, e.g. ``fabs(u)`` in a mode entered at ``u = 0``).  The flow's
+        first stage is evaluated there, and algorithmic differentiation takes one side's
+        derivative (``d fabs(a)/da = 0`` at ``a = 0``) where the mode needs the inner side's:
+        the fundamental matrices, multipliers and fold monitors' derivatives would be off by
+        the first stage's share of the flow."""
+        if not self.segment_time_index:
+            return None             # no segments (an equilibrium)
+        if self._kinks is None:
+            m = self._built
+            rows, what = [], []
+            for i, mode in enumerate(self.segment_modes):
+                found = kinks(m.modes[mode].field)
+                if not found:
+                    continue
+                fn = ca.Function("kinks", [m.x, m.psym], [ca.vertcat(*[a for _, a in found])])
+                rows.append(fn(self._segment_start(i), self._p))
+                what += [(i, mode, op, a) for op, a in found]
+            self._kinks = (ca.Function("kinks", [self._u, self._p],
+                                       [ca.vertcat(*rows) if rows else ca.SX(0, 1)]), what)
+        fn, what = self._kinks
+        if not what:
+            return None
+        vals = np.array(fn(u, p)).ravel()
+        for (i, mode, op, arg), v in zip(what, vals):
+            j = self.segment_time_index[i]
+            size = 1.0 + float(np.max(np.abs(u[j - len(self.model.state_names): j]), initial=0.0))
+            if abs(v) <= KINK_TOLERANCE * size:
+                m = self._built
+                names = ca.vertcat(*[ca.SX.sym(n) for n in self.model.state_names],
+                                   *[ca.SX.sym(n) for n in self.model.parameters])
+                text = str(ca.substitute(arg, ca.vertcat(m.x, m.psym), names))
+                text = text if len(text) <= 60 else text[:57] + "..."
+                return (f"the vector field of mode {mode} is not differentiable where segment "
+                        f"{self.segment_labels[i]} of {self.obj_name} starts ({op} of {text} = "
+                        f"{v:.3g} there): its derivatives, and the orbit's multipliers, would be "
+                        f"wrong; declare the field with the expression that holds inside the "
+                        f"mode (e.g. u instead of fabs(u) where u > 0 throughout the mode)")
+        return None
 
     def stiffness(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
         """``(longest step of segment i) * max(-Re lambda)`` per segment, ``lambda`` the eigenvalues of

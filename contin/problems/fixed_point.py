@@ -9,6 +9,13 @@ Monitors, one per detector of :mod:`contin.bifurcations` (non-terminal, kind "sm
   point is classified by :meth:`FixedPoint.special_data`, which relabels neutral saddles
   and gives a Hopf point's frequency and first Lyapunov coefficient).
 
+Terminal monitors (kind "non-smooth"): the equilibrium must lie in its mode's region,
+on the inner side of each of the mode's exit surfaces (``inside[<surface>]``:
+``-direction * guard``, label ``"boundary:<surface>"``) and where each condition the mode
+holds is positive (``holds[<name>]``, label ``<name>``).  A zero is a boundary
+equilibrium: the branch ends there, and a start outside the region is refused as
+virtual.
+
 Stability: eigenvalues of ``f_x``.
 """
 from __future__ import annotations
@@ -29,6 +36,25 @@ from .base import Expressions, Monitor, Problem
 BRANCH_POINT = 1e-6
 
 
+def region(model, mode: str) -> list[tuple[str, str, ca.SX, str]]:
+    """Where an equilibrium of ``mode`` is one of the system: on the inner side of every
+    exit surface of the mode (``-direction * guard > 0``, as a segment of the mode watches
+    them) and where every condition the mode holds is positive.  ``(monitor, label,
+    expression of the model's states, message)`` for each; a zero is a boundary
+    equilibrium, beyond which the mode's equilibrium is virtual."""
+    out = []
+    for tr in model.exits(mode):
+        s = model.surfaces[tr.surface]
+        out.append((f"inside[{tr.surface}]", f"boundary:{tr.surface}", -s.direction * s.guard,
+                    f"the equilibrium of mode {mode} reaches its exit surface {tr.surface} "
+                    f"(a boundary equilibrium: beyond it the equilibrium is virtual)"))
+    for name, expr in model.modes[mode].holds:
+        out.append((f"holds[{name}]", name, expr,
+                    f"condition {name} of mode {mode} reaches zero at the equilibrium (beyond "
+                    f"it the equilibrium is virtual)"))
+    return out
+
+
 class FixedPoint(Problem):
     kind = "fixed-point"
 
@@ -46,7 +72,11 @@ class FixedPoint(Problem):
         found = monitors(self.kind, Fx)
         self.detectors = {d.monitor: d for d, _ in found}
         self.monitors = [Monitor(d.monitor, d.label, False, "smooth", d.message) for d, _ in found]
-        M = ca.vertcat(*[e for _, e in found])
+        values = [e for _, e in found]
+        for name, label, expr, msg in region(m, obj.mode):
+            values.append(ca.Function("region", [m.x, m.psym], [expr])(x, m.psym))
+            self.monitors.append(Monitor(name, label, True, "non-smooth", msg))
+        M = ca.vertcat(*values)
         ex = Expressions(F=F, M=M, orbit=[x], orbit_time=[ca.SX(0)],
                          orbit_modes=[obj.mode], stability=Fx)
         return x, ex

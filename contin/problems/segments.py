@@ -31,6 +31,36 @@ from ..model import HybridModel
 from ..summary import hermite_critical
 
 
+#: operations whose result is not differentiable where an argument vanishes: one argument
+#: (the kink where it is 0) or two (the kink where they are equal)
+_KINK_1 = {ca.OP_FABS: "fabs", ca.OP_SIGN: "sign", ca.OP_SQRT: "sqrt"}
+_KINK_2 = {ca.OP_FMIN: "fmin", ca.OP_FMAX: "fmax", ca.OP_LT: "<", ca.OP_LE: "<=",
+           ca.OP_EQ: "==", ca.OP_NE: "!="}
+
+
+def kinks(expr: ca.SX) -> list[tuple[str, ca.SX]]:
+    """Where ``expr`` is not differentiable: ``(operation, argument)`` for every ``fabs``,
+    ``sign``, ``sqrt`` (argument 0), ``fmin``, ``fmax`` and comparison (arguments equal:
+    their difference) and the sign argument of ``copysign`` in its expression graph."""
+    out, seen = [], set()
+    stack = [expr[i] for i in range(expr.numel())]
+    while stack:
+        e = stack.pop()
+        h = e.element_hash()
+        if h in seen or e.n_dep() == 0:
+            continue
+        seen.add(h)
+        op = e.op()
+        if op in _KINK_1:
+            out.append((_KINK_1[op], e.dep(0)))
+        elif op in _KINK_2:
+            out.append((_KINK_2[op], e.dep(0) - e.dep(1)))
+        elif op == ca.OP_COPYSIGN:
+            out.append(("copysign", e.dep(1)))
+        stack.extend(e.dep(i) for i in range(e.n_dep()))
+    return out
+
+
 def segment_labels(modes: Sequence[str]) -> list[str]:
     """``["slip", "stick"]`` stays; ``["free", "free"]`` becomes ``["free.1", "free.2"]``."""
     count = Counter(modes)
