@@ -283,6 +283,79 @@ def _start(system: System, y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     return memo[1].copy(), memo[2].copy(), memo[3].copy()
 
 
+def _locate_monitor(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, k: int,
+                    z0: np.ndarray, Ma: float, Mb: float, opts: ContinuationOptions):
+    """The zero of monitor ``k`` found between the points ``y`` and ``z`` (values ``Ma``,
+    ``Mb``), from ``z0``: Newton's method on the monitor's bordered system, or, where that
+    is singular (e.g. at a branch point), regula falsi along the step.  Returns
+    ``(z, iterations, M, X)``; raises ConvergenceError."""
+    try:
+        zl, itl, _, Ml, Xl = newton(system, z0, _monitor(k), opts.locate_tol, 4 * opts.max_newton)
+    except ConvergenceError:
+        zl, itl, Ml, Xl = along_step(system, y, z, t, k, Ma, Mb, opts)
+    return zl, itl, Ml, Xl
+
+
+def _within_step(system: System, y: np.ndarray, t: np.ndarray, ds: float, z0: np.ndarray,
+                 zl: np.ndarray) -> bool:
+    """Whether a point located from ``z0`` lies within the step from ``y`` it was found in
+    (not on another zero or another branch)."""
+    s = system.scale
+    along_ = float(t @ ((zl - y) / s))
+    return -0.1 * ds <= along_ <= 1.1 * ds and bool(np.linalg.norm((zl - z0) / s) <= 2 * ds)
+
+
+def _coincident(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, ds: float,
+                found: list, located: dict, watch_a: list, watch_b: list, Ma: np.ndarray,
+                Mb: np.ndarray, opts: ContinuationOptions) -> list:
+    """``found`` (sign changes in the step from ``y`` to ``z``, in order) without the
+    watches that vanish together with a terminal monitor of the same step.
+
+    Where a segment's arrival on a surface becomes tangential and the next segment starts
+    on that surface (a reset that keeps the guard, e.g. an impact), the next segment's
+    watch of the surface touches zero at the segment's start just as the arrival's
+    transversality monitor vanishes.  That touching is no interior one, and :func:`touch`
+    cannot locate it: at ``tau = 0`` the watch vanishes wherever ``G = 0`` and its rate
+    there is the vanishing arrival rate, so the row of ``s(tau)`` in the touching system's
+    Jacobian is a combination of the rows of ``G``: singular, a double zero, which Newton's
+    method reaches only linearly and only to about the square root of the rounding error
+    (1e-8 off, on the virtual side), or not at all.  So a watch is first checked at the zero of each terminal monitor of the step (located
+    as usual, to ``locate_tol``, and kept in ``located``: ``(z, iterations, M, X)``, with
+    iterations -1 where it did not converge): where the watch is not negative there, its
+    touching is not before that point, which is the event (the monitor's; the watch is
+    dropped).  A touching inside the segment before the monitor's zero leaves the watch
+    negative there and is located as before."""
+    watches = [(i, k) for i, (_, what, k) in enumerate(found) if what == "watch"]
+    terminal = [(frac, k) for frac, what, k in found
+                if what == "monitor" and system.monitors[k].terminal]
+    if not watches or not terminal:
+        return found
+    drop = set()
+    for i, kw in watches:
+        for frac, km in terminal:
+            if km not in located:
+                z0 = y + frac * (z - y)
+                try:
+                    zl, itl, _, _ = _locate_monitor(system, y, z, t, km, z0, Ma[km], Mb[km], opts)
+                    if not _within_step(system, y, t, ds, z0, zl):
+                        raise ConvergenceError("located outside the step")
+                    # the monitors and watches at the located point itself
+                    _, _, Ml, _, Xl = system.evaluate(zl)
+                    located[km] = (zl, itl, Ml, Xl)
+                except ConvergenceError:
+                    located[km] = (z0, -1, None, None)
+            zl, itl, Ml, Xl = located[km]
+            if itl < 0:
+                continue
+            wl = float(watch_values(system, Xl)[kw])
+            # not negative beyond the tolerance times the watch's size along the step
+            size = sum(abs(v) for v in (watch_a[kw], watch_b[kw]) if math.isfinite(v))
+            if wl >= -opts.locate_tol * (1.0 + size):
+                drop.add(i)
+                break
+    return [f for i, f in enumerate(found) if i not in drop]
+
+
 def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
            opts: ContinuationOptions, along: np.ndarray | None, partial: Trace,
            end_points: bool = True, growth: float = 1.5) -> Trace:
@@ -399,19 +472,22 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         if found:
             found.sort()
         later.clear()
+        located: dict[int, tuple] = {}     # monitors located ahead of their turn
+        if found:
+            found = _coincident(system, y, z, t, ds, found, located, watch_prev, wz, mons[-1],
+                                Mz, opts)
         for frac, what, k in found:
             z0 = y + frac * (z - y)
             itl = -1
             try:
                 if what == "monitor":
-                    try:
-                        zl, itl, _, Ml, Xl = newton(system, z0, _monitor(k), opts.locate_tol,
-                                                    4 * opts.max_newton)
-                    except ConvergenceError:
-                        # a singular bordered system (e.g. at a branch point): the zero of
-                        # the monitor along the branch, by regula falsi on the step
-                        zl, itl, Ml, Xl = along_step(system, y, z, t, k, mons[-1][k], Mz[k],
-                                                     opts)
+                    if k in located:
+                        zl, itl, Ml, Xl = located[k]
+                        if itl < 0:
+                            raise ConvergenceError("not located")
+                    else:
+                        zl, itl, Ml, Xl = _locate_monitor(system, y, z, t, k, z0, mons[-1][k],
+                                                          Mz[k], opts)
                 elif what == "watch":
                     tau0 = float(prob.watch_minima(Xz)[1][k])
                     if not np.isfinite(tau0):
@@ -432,8 +508,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                                                 4 * opts.max_newton)
                 # the located point must lie within the step it was found in (not on
                 # another zero or another branch)
-                along_ = float(t @ ((zl - y) / s))
-                if not (-0.1 * ds <= along_ <= 1.1 * ds and np.linalg.norm((zl - z0) / s) <= 2 * ds):
+                if not _within_step(system, y, t, ds, z0, zl):
                     raise ConvergenceError("located outside the step")
             except ConvergenceError:
                 # not located: no point is made up (an interpolated point solves nothing);

@@ -130,6 +130,32 @@ def test_grazing_curve_closed_form(model):
     assert err.max() < 1e-9, (w[np.argmax(err)], err.max())
 
 
+# Above resonance the one-impact orbit near the grazing exists for A < A_g (its impact
+# velocity grows like A_g - A).  At the grazing the second segment (impact -> phase)
+# starts on the stop with zero velocity: its watch of the stop vanishes there together
+# with the first segment's tangential arrival.  The point is the grazing (the arrival's
+# monitor, located to 1e-12), not a touching inside free.2 located 1e-8 off on the side
+# where the impact velocity is negative (w = 1.2: 7.1e-8 off; w = 1.3: not located).
+@pytest.mark.parametrize("w", [1.2, 1.3, 1.4])
+def test_grazing_where_the_next_segment_starts_on_the_stop(w):
+    m = impact.model(w=w)
+    g = continuation.locate(m, "A", obj="one-impact")
+    assert g.label == "grazing" and g.monitor == "transversality[free.1->impact]", g.message
+    assert g.message.startswith("arrival of free.1 on impact became tangential"), g.message
+    assert abs(g.value - grazing_A(w)) < 1e-10, (g.value, grazing_A(w))
+    assert g.summary["position_max"] <= BASE["d"] + 1e-10
+
+
+def test_branch_in_w_ends_at_the_grazing():
+    # A = 1, d = 0.5: A_g(w) = A where (1 - w^2)^2 + (0.1 w)^2 = 4, w^2 = (1.99 + sqrt(1.99^2 + 12)) / 2
+    w_g = math.sqrt((1.99 + math.sqrt(1.99 ** 2 + 12)) / 2)
+    b = continuation.branch(impact.model(w=1.3, d=0.5), "one-impact", "w", start=1.3, stop=2.5)
+    sp = [s for s in b.special if s.label == "grazing"]
+    assert sp and sp[0].monitor == "transversality[free.1->impact]", b.stop_reason
+    assert abs(sp[0].value - w_g) < 1e-10, (sp[0].value, w_g)
+    assert b.values("w")[-1] == sp[0].value
+
+
 # ---------------------------------------------------------------------- the old way
 def _declare(transitions, obj, phase_surface=True):
     """The impact oscillator declared by hand with the given transitions and cycle."""
