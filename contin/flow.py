@@ -441,6 +441,10 @@ class LiftedFlow:
     E: ca.SX
     #: step lengths in units of ``h`` (a mesh), or None for ``steps`` steps of ``h``
     weights: list[float] | None = None
+    #: the vector field and the explicit scheme's step sequence the step was built from
+    #: (for :func:`contin.sensitivity.composed_flow`'s tangent steps), or None
+    field: Field | None = None
+    sequence: tuple[int, ...] | None = None
 
 
 _LIFTED: list[LiftedFlow] | None = None
@@ -474,10 +478,12 @@ def differentiates_lifted(fn: ca.Function) -> bool:
 
 
 def _lifted(step: ca.Function, steps: int, x0: ca.SX, h: ca.SX, p: ca.SX,
-            weights: list[float] | None = None) -> tuple[list[ca.SX], ca.SX]:
+            weights: list[float] | None = None, field: Field | None = None,
+            sequence: Sequence[int] | None = None) -> tuple[list[ca.SX], ca.SX]:
     n, m = x0.shape[0], p.shape[0]
     Z, E = ca.SX.sym("z", n, steps), ca.SX.sym("e", 1, steps)
-    _LIFTED.append(LiftedFlow(step, steps, x0, h, p, Z, E, weights))
+    _LIFTED.append(LiftedFlow(step, steps, x0, h, p, Z, E, weights, field,
+                              None if sequence is None else tuple(sequence)))
     if not _MARKED:
         return [x0] + [Z[:, j] for j in range(steps)], ca.sum2(E)
     xs, hs, ps, zs, es, c = (ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m),
@@ -530,7 +536,9 @@ def flow_points(f: Field, x0: ca.SX, T: ca.SX, p: ca.SX, steps: int,
     step = _step_function(f, n, m, sequence, scheme)
     h = T / steps
     if _LIFTED is not None and not per_step:
-        return _lifted(step, steps, x0, h, p, w)
+        explicit = scheme != STIFF
+        return _lifted(step, steps, x0, h, p, w, f if explicit else None,
+                       sequence if explicit else None)
     if stepwise(form, steps, step, jacobian):
         step = ca.Function(f"step_{scheme}", step.sx_in(), step.call(step.sx_in()),
                            {"never_inline": True})

@@ -1,4 +1,4 @@
-"""A composed flow and its forward sensitivities, built from one compiled step.
+"""A composed flow and its forward sensitivities, built from compiled step functions.
 
 A stepwise flow (:class:`contin.flow.IntegrationOptions`, ``form``) is ``steps`` calls of
 one step function ``step(x, h, p) -> (x1, err)``.  Shooting needs every node's derivative
@@ -8,17 +8,30 @@ explicitly (the variational equations of the discrete map),
 
     S_{k+1} = d step / d(x, h, p) (x_k, h_k, p) . [S_k; w_k e_h; dp/dq],
 
-with the step's forward derivative in blocks of directions.  A block is one ``SX`` function
-(the step and its derivative in ``k`` directions), independent of the number of steps and
-of the mesh, so it is compiled once per model and mode (:func:`contin.compiled.cached`,
-keyed by its content) and serves every plan the continuation tries.  The composition
-itself (a ``mapaccum`` over the steps, a ``map`` over the blocks) stays an ``MX`` function
-evaluated by CasADi's virtual machine: its cost is one call per block and step, its code
-never grows with the plan.
+in blocks of ``k`` directions, two ways:
 
-``k`` is the largest number of directions whose block stays within
-:data:`BLOCK_INSTRUCTIONS` (its C code then compiles at ``-O1`` in seconds); the blocks
-recompute the step's own values, which costs about one step per block.
+* an explicit (extrapolated midpoint) step: a *stage function* computes the step and, at
+  every state where the step evaluates the field, the nonzeros of ``f_x`` and ``f_q`` and
+  ``f`` itself (its stage data, once per step); a *tangent block* applies the midpoint
+  rule's variational recurrence and the extrapolation tableau to ``k`` directions from
+  those data (:func:`tangent_block`): sparse products and vector operations only, without
+  the field's own operations, and without recomputing the step per block.  The block
+  depends on the sparsities and sizes only, so models of one shape share it;
+* a semi-implicit step: a block is the step and its forward derivative in ``k``
+  directions (:func:`sensitivity_block`), which recomputes the step's own values, about
+  one step per block.
+
+Both are ``SX`` functions independent of the number of steps and of the mesh, compiled
+once (:func:`contin.compiled.cached`, keyed by their content) and shared by every plan
+the continuation tries.  The composition itself (a ``mapaccum`` over the steps, a
+``map`` over the blocks) stays an ``MX`` function evaluated by CasADi's virtual machine:
+its cost is a few calls per step, its code never grows with the plan.  ``k`` is the
+largest number of directions whose block stays within :data:`BLOCK_INSTRUCTIONS` (its C
+code then compiles at ``-O1`` in seconds), evened out over the blocks.
+
+Measured (lumped chain, compiled, one macro step with all its directions): N = 16, 34
+directions, 234 us against 397 us for the forward-derivative blocks; N = 8, a kernel
+call 11.8 ms against 20.2 ms.
 """
 from __future__ import annotations
 
@@ -28,6 +41,7 @@ import math
 import casadi as ca
 
 from . import compiled
+from .flow import _tableau
 
 #: instructions of one block (the step with its derivative in k directions): C code of
 #: about 23 bytes an instruction, below compiled.MAX_O1_BYTES
@@ -36,6 +50,9 @@ BLOCK_INSTRUCTIONS = 60_000
 BLOCK_SLOPE = 1.9
 #: the blocks this process has built or loaded, by (step content, k, compile mode, cache)
 _BLOCKS: dict[tuple, ca.Function] = {}
+#: explicit steps' sensitivities from their stage data (:func:`tangent_block`) instead of
+#: the step's forward derivative (:func:`sensitivity_block`)
+TANGENT_STEPS = True
 
 
 def block_size(step_instructions: int, directions: int) -> int:
@@ -70,14 +87,123 @@ def sensitivity_block(step: ca.Function, k: int) -> ca.Function:
     return _BLOCKS[key]
 
 
+def _stages(f, x: ca.SX, h: ca.SX, p: ca.SX, sequence) -> tuple[ca.SX, ca.SX, list]:
+    """One extrapolated midpoint step (the operations of
+    :func:`contin.flow.extrapolated_midpoint_step`, so the same numbers) and the states at
+    which it evaluates the field, with the field there, in the order of evaluation."""
+    f0 = f(x, p)
+    stages = [(x, f0)]
+    rows = []
+    for nn in sequence:
+        hn = h / nn
+        z0, z1 = x, x + hn * f0
+        for _ in range(nn - 1):
+            fz = f(z1, p)
+            stages.append((z1, fz))
+            z0, z1 = z1, z0 + 2 * hn * fz
+        rows.append([z1])
+    best, err = _tableau(rows, list(sequence))
+    return best, err, stages
+
+
+def tangent_parts(f, n: int, m: int, sequence, free: tuple[int, ...]):
+    """``(stage, sparsities)``: ``stage(x, h, p) -> (x1, err, D)``, the explicit step and
+    its stage data ``D`` (at each state where the step evaluates the field: the nonzeros
+    of ``f_x`` and of ``f_q`` (``q`` the free parameters), and ``f``), and the sparsities
+    of ``f_x`` and ``f_q``."""
+    xs, hs, ps = ca.SX.sym("x", n), ca.SX.sym("h"), ca.SX.sym("p", m)
+    q = ca.vertcat(*[ps[i] for i in free]) if free else ca.SX(0, 1)
+    fx = ca.jacobian(f(xs, ps), xs)
+    fq = ca.jacobian(f(xs, ps), q) if free else ca.SX(n, 0)
+    parts = ca.Function("parts", [xs, ps], [ca.vertcat(*fx.nonzeros(), *fq.nonzeros())])
+    x1, err, stages = _stages(f, xs, hs, ps, sequence)
+    data = [ca.vertcat(parts(z, ps), fz) for z, fz in stages]
+    stage = ca.Function("stage", [xs, hs, ps], [x1, err, ca.vertcat(*data)])
+    return stage, fx.sparsity(), fq.sparsity()
+
+
+def tangent_block(spx: ca.Sparsity, spq: ca.Sparsity, n: int, nf: int, sequence,
+                  k: int) -> ca.Function:
+    """``(D, h, dx, dh, dq) -> dx1``: the forward derivative of one explicit step in ``k``
+    directions from its stage data ``D`` (see :func:`tangent_parts`): the variational
+    recurrence of the midpoint rule, ``dz_{j+1} = dz_{j-1} + 2 (h/n) (f_x dz_j + f_q dq)
+    + 2 (dh/n) f``, and the extrapolation tableau, with sparse ``f_x``, ``f_q``: linear in
+    the seeds, without the field's own operations."""
+    per = spx.nnz() + spq.nnz() + n
+    stages = 1 + sum(nn - 1 for nn in sequence)
+    D, h = ca.SX.sym("D", per * stages), ca.SX.sym("h")
+    dx, dh, dq = ca.SX.sym("dx", n, k), ca.SX.sym("dh", 1, k), ca.SX.sym("dq", nf, k)
+
+    def at(j):
+        o = j * per
+        Jx = ca.SX(spx, D[o: o + spx.nnz()])
+        Jq = ca.SX(spq, D[o + spx.nnz(): o + spx.nnz() + spq.nnz()])
+        return Jx, Jq, D[o + spx.nnz() + spq.nnz(): o + per]
+
+    def rate(j, dz):
+        Jx, Jq, fz = at(j)
+        g = ca.mtimes(Jx, dz)
+        return (g + ca.mtimes(Jq, dq)) if nf else g, fz
+
+    g0, f0 = rate(0, dx)
+    rows, c = [], 1
+    for nn in sequence:
+        hn, dhn = h / nn, dh / nn
+        z0, z1 = dx, dx + hn * g0 + ca.mtimes(f0, dhn)
+        for _ in range(nn - 1):
+            g, fz = rate(c, z1)
+            c += 1
+            z0, z1 = z1, z0 + 2 * hn * g + 2 * ca.mtimes(fz, dhn)
+        rows.append([z1])
+    best, _ = _tableau(rows, list(sequence))
+    return ca.Function(f"tangent{k}", [D, h, dx, dh, dq], [best])
+
+
+def tangent_size(spx: ca.Sparsity, spq: ca.Sparsity, n: int, nf: int, sequence) -> int:
+    """Instructions of one direction of :func:`tangent_block`, about: per stage the sparse
+    products and the recurrence's vector operations."""
+    stages = 1 + sum(nn - 1 for nn in sequence)
+    return stages * (2 * (spx.nnz() + spq.nnz()) + 6 * n) + 3 * n * len(sequence) ** 2
+
+
+def _tangent_flow(field, sequence, n: int, m: int, free: tuple[int, ...]):
+    """The stage function and a tangent block for a composed explicit flow: both compiled
+    through the disk cache (the stage function keyed by the field's content, the block by
+    its sparsities and sizes only), memoised per process."""
+    nf, d = len(free), n + 1 + len(free)
+    xs, ps = ca.SX.sym("x", n), ca.SX.sym("p", m)
+    content = hashlib.sha256(ca.Function("field", [xs, ps], [field(xs, ps)]).serialize()
+                             .encode()).hexdigest()
+    key = ("stage", content, tuple(sequence), free, compiled.mode(), str(compiled.cache_dir()))
+    if key not in _BLOCKS:
+        stage, spx, spq = tangent_parts(field, n, m, sequence, free)
+        stage = compiled.cached(stage, "tangent-stage", content, repr(tuple(sequence)),
+                                repr(free), name=f"stage_{content[:8]}")
+        _BLOCKS[key] = (stage, spx, spq)
+    stage, spx, spq = _BLOCKS[key]
+    per = tangent_size(spx, spq, n, nf, sequence)
+    k = max(1, min(d, int(BLOCK_INSTRUCTIONS // max(per, 1))))
+    k = math.ceil(d / math.ceil(d / k))
+    shape = hashlib.sha256((spx.serialize() + spq.serialize()).encode()).hexdigest()
+    bkey = ("tangent", shape, n, nf, tuple(sequence), k, compiled.mode(), str(compiled.cache_dir()))
+    if bkey not in _BLOCKS:
+        _BLOCKS[bkey] = compiled.cached(
+            lambda: tangent_block(spx, spq, n, nf, sequence, k), "tangent-block", shape,
+            str(n), str(nf), repr(tuple(sequence)), str(k), name=f"tangent{k}_{shape[:8]}")
+    return stage, _BLOCKS[bkey], k
+
+
 def composed_flow(step: ca.Function, steps: int, weights: list[float] | None,
-                  free: tuple[int, ...], name: str) -> ca.Function:
+                  free: tuple[int, ...], name: str, field=None,
+                  sequence=None) -> ca.Function:
     """``(x0, h, q, P) -> (X, E, S)``: the nodes ``X`` (``n x steps``) of ``steps`` steps
     of length ``h * weights[j]`` (``h`` without weights) from ``x0`` with the parameters
     ``P`` whose entries ``free`` are replaced by ``q``; the steps' error estimates ``E``
     (``1 x steps``); ``S = d vec(X) / d(x0, h, q)`` (``n steps x (n + 1 + nf)``)."""
     n, m, nf = step.size1_in(0), step.size1_in(2), len(free)
     d = n + 1 + nf
+    if field is not None and sequence is not None and TANGENT_STEPS:
+        return _composed_tangent(field, sequence, n, m, steps, weights, free, name)
     k = block_size(step.n_instructions(), d)
     blocks = math.ceil(d / k)
     pad = blocks * k - d
@@ -95,6 +221,36 @@ def composed_flow(step: ca.Function, steps: int, weights: list[float] | None,
     x1, err, S1 = block.map(blocks)(x, hw[0], p, Sp, hw[1] * eh, dp)
     S1 = S1[:, :d]
     one = ca.Function(f"{name}_step", [x, S, hw, p], [x1[:, 0], S1, err[:, 0], S1.T])
+    acc = one.mapaccum(f"{name}_steps", steps, [0, 1], [0, 1])
+    a, b, q, P = ca.MX.sym("x0", n), ca.MX.sym("h"), ca.MX.sym("q", nf), ca.MX.sym("p", m)
+    slot = {i: j for j, i in enumerate(free)}
+    pe = ca.vertcat(*[q[slot[i]] if i in slot else P[i] for i in range(m)])
+    w = ca.DM.ones(1, steps) if weights is None else ca.DM(weights).T
+    HW = ca.vertcat(b * w, w)
+    S0 = ca.horzcat(ca.MX.eye(n), ca.MX.zeros(n, 1 + nf))      # d x0 / d(x0, h, q)
+    X, _, E, ST = acc(a, S0, HW, ca.repmat(pe, 1, steps))
+    return ca.Function(name, [a, b, q, P], [X, E, ST.T])
+
+
+def _composed_tangent(field, sequence, n: int, m: int, steps: int,
+                      weights: list[float] | None, free: tuple[int, ...],
+                      name: str) -> ca.Function:
+    """:func:`composed_flow` for an explicit step: per step one call of the stage
+    function and the tangent blocks (mapped over the directions) on its stage data."""
+    nf, d = len(free), n + 1 + len(free)
+    stage, block, k = _tangent_flow(field, sequence, n, m, free)
+    blocks = math.ceil(d / k)
+    pad = blocks * k - d
+    eh = ca.DM.zeros(1, d + pad)
+    eh[0, n] = 1.0
+    dq = ca.DM.zeros(nf, d + pad)
+    for j in range(nf):
+        dq[j, n + 1 + j] = 1.0
+    x, S, hw, p = ca.MX.sym("x", n), ca.MX.sym("S", n, d), ca.MX.sym("hw", 2), ca.MX.sym("p", m)
+    Sp = ca.horzcat(S, ca.MX.zeros(n, pad)) if pad else S
+    x1, err, D = stage(x, hw[0], p)
+    S1 = block.map(blocks)(D, hw[0], Sp, hw[1] * eh, dq)[:, :d]
+    one = ca.Function(f"{name}_step", [x, S, hw, p], [x1, S1, err, S1.T])
     acc = one.mapaccum(f"{name}_steps", steps, [0, 1], [0, 1])
     a, b, q, P = ca.MX.sym("x0", n), ca.MX.sym("h"), ca.MX.sym("q", nf), ca.MX.sym("p", m)
     slot = {i: j for j, i in enumerate(free)}

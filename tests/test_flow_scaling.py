@@ -128,28 +128,66 @@ def test_meshed_plans_compose_as_they_unroll():
         assert rel(x, y) < 1e-12
 
 
+@pytest.mark.parametrize("path", ["tangent", "forward"])
 @pytest.mark.parametrize("per_block", [1, 2])
-def test_sensitivity_blocks_of_fewer_directions_give_the_same_kernel(monkeypatch, per_block):
+def test_sensitivity_blocks_of_fewer_directions_give_the_same_kernel(monkeypatch, per_block, path):
     """The nodes' sensitivities in blocks of fewer directions than the segment has (the
     pendulum's fold-curve kernel: 2 states + time + 2 free parameters = 5 directions; blocks
-    of 1, and of 2 with a padded third block) equal the unrolled kernel's."""
+    of 1, and of 2 with a padded third block) equal the unrolled kernel's: from the stage
+    data of an explicit step (``tangent``, the default) and from the step's own forward
+    derivative (``forward``, the semi-implicit scheme's)."""
     from contin import sensitivity
     monkeypatch.setenv("CONTIN_COMPILE", "off")      # blocks of these sizes are not for a cache
     m = drillstring.pendulum()
     plan = (SegmentPlan(12), SegmentPlan(12))
-    step_cost = continuation.problem(m, "stick-slip", STEPWISE, plan)._lifted_twin(False)[1][0].step.n_instructions()
-    monkeypatch.setattr(sensitivity, "BLOCK_INSTRUCTIONS", int(step_cost * (1 + sensitivity.BLOCK_SLOPE * per_block)) + 1)
-    assert sensitivity.block_size(step_cost, 5) == per_block
     free, pinned = (m.index("Omega2"), m.index("k2")), (0,)
+    fl = continuation.problem(m, "stick-slip", STEPWISE, plan)._lifted_twin(False)[1][0]
+    if path == "forward":
+        monkeypatch.setattr(sensitivity, "TANGENT_STEPS", False)
+        step_cost = fl.step.n_instructions()
+        monkeypatch.setattr(sensitivity, "BLOCK_INSTRUCTIONS", int(step_cost * (1 + sensitivity.BLOCK_SLOPE * per_block)) + 1)
+        assert sensitivity.block_size(step_cost, 5) == per_block
+        prefix = f"sens{per_block}_"
+    else:
+        n, mp = len(m.state_names), m.psym.shape[0]
+        _, spx, spq = sensitivity.tangent_parts(fl.field, n, mp, fl.sequence, free)
+        per = sensitivity.tangent_size(spx, spq, n, len(free), fl.sequence)
+        monkeypatch.setattr(sensitivity, "BLOCK_INSTRUCTIONS", per * per_block + 1)
+        prefix = f"tangent{per_block}"
     a = Cycle(m, "stick-slip", UNROLLED, plan).kernel(free, pinned)
     b = Cycle(m, "stick-slip", STEPWISE, plan).kernel(free, pinned)
-    blocks = [g for g in b.find_functions() if g.name().startswith(f"sens{per_block}_")]
+    blocks = [g for g in b.find_functions() if g.name().startswith(prefix)]
     assert b.is_a("MXFunction") and blocks
     prob = continuation.problem(m, "stick-slip", UNROLLED, plan)
     u = prob.guess(m.values) * (1 + 1e-3 * np.sin(np.arange(prob.n)))
     pv = m.pvec(m.values)
     ya, yb = Evaluator(a)(u, pv), Evaluator(b)(u, pv)
     assert np.any(ya != 0) and rel(yb, ya) < 1e-12
+
+
+def test_tangent_block_is_the_steps_forward_derivative():
+    """The variational recurrence on a step's stage data equals CasADi's forward derivative
+    of the step itself, for a field with state- and parameter-dependent Jacobian, in
+    directions of the state, the step length and a parameter."""
+    from contin import sensitivity
+    from contin.flow import _step_function
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    field = lambda x, p: ca.vertcat(x[1] * p[0], -ca.sin(x[0]) - p[1] * x[1] ** 3,
+                                    x[0] * x[1] - ca.exp(-x[2]) * p[0])
+    seq = (2, 4, 6, 8)
+    stage, spx, spq = sensitivity.tangent_parts(field, 3, 2, seq, (1,))
+    block = sensitivity.tangent_block(spx, spq, 3, 1, seq, 5)
+    step = _step_function(field, 3, 2, seq, "explicit")
+    x0, h, pv = np.array([0.3, -0.7, 0.2]), 0.37, np.array([1.3, 0.4])
+    rng = np.random.default_rng(3)
+    dx, dh, dq = rng.normal(size=(3, 5)), rng.normal(size=(1, 5)), rng.normal(size=(1, 5))
+    dp = np.vstack([np.zeros((1, 5)), dq])
+    x1, err, D = stage(x0, h, pv)
+    got = np.array(block(D, h, dx, dh, dq))
+    ref = np.array(step.forward(5)(x0, h, pv, *step(x0, h, pv), dx, dh, dp)[0])
+    s1, e1 = step(x0, h, pv)
+    assert np.array_equal(np.array(x1), np.array(s1)) and float(err) == float(e1)
+    assert np.max(np.abs(got - ref)) < 1e-13 * (1 + np.max(np.abs(ref)))
 
 
 def test_block_size_evens_out_the_blocks():
@@ -286,7 +324,8 @@ def test_composed_kernel_runs_compiled_step_blocks(tmp_path, monkeypatch):
     compiled._LOADED.clear()
     lib = Cycle(m, "stick-slip", STEPWISE, plans[0]).kernel(free)
     libs = sorted(tmp_path.glob("*.so"))
-    assert lib.is_a("MXFunction") and len(libs) == 2          # one block per mode (slip, stick)
+    # per mode a stage function and a tangent block (blocks of equal sparsity are shared)
+    assert lib.is_a("MXFunction") and 3 <= len(libs) <= 4
     assert any(g.is_a("External") for g in lib.find_functions())
     compiled._LOADED.clear()
     lib2 = Cycle(m, "stick-slip", STEPWISE, plans[1]).kernel(free)

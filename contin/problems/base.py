@@ -329,7 +329,8 @@ class Problem:
         nodes, sens = [], []
         for k, fl in enumerate(used):
             x0, h, dxh = st[3 * k: 3 * k + 3]
-            flow = composed_flow(fl.step, fl.steps, fl.weights, free, f"flow{k}")
+            flow = composed_flow(fl.step, fl.steps, fl.weights, free, f"flow{k}", fl.field,
+                                 fl.sequence)
             Xk, Ek, Sk = flow(x0, h, ca.vertcat(*[P[i] for i in free]), P)
             nodes += [Xk, Ek]
             # d(x0, h, free p)/dy: the start's derivatives, and the identity on the free p
