@@ -123,12 +123,13 @@ def tangent_parts(f, n: int, m: int, sequence, free: tuple[int, ...]):
 
 
 def tangent_block(spx: ca.Sparsity, spq: ca.Sparsity, n: int, nf: int, sequence,
-                  k: int) -> ca.Function:
+                  k: int, seeds: bool = True) -> ca.Function:
     """``(D, h, dx, dh, dq) -> dx1``: the forward derivative of one explicit step in ``k``
     directions from its stage data ``D`` (see :func:`tangent_parts`): the variational
     recurrence of the midpoint rule, ``dz_{j+1} = dz_{j-1} + 2 (h/n) (f_x dz_j + f_q dq)
     + 2 (dh/n) f``, and the extrapolation tableau, with sparse ``f_x``, ``f_q``: linear in
-    the seeds, without the field's own operations."""
+    the seeds, without the field's own operations.  Without ``seeds``: ``(D, h, dx) ->
+    dx1``, directions of the start state only (``dh = dq = 0``), fewer operations."""
     per = spx.nnz() + spq.nnz() + n
     stages = 1 + sum(nn - 1 for nn in sequence)
     D, h = ca.SX.sym("D", per * stages), ca.SX.sym("h")
@@ -143,34 +144,40 @@ def tangent_block(spx: ca.Sparsity, spq: ca.Sparsity, n: int, nf: int, sequence,
     def rate(j, dz):
         Jx, Jq, fz = at(j)
         g = ca.mtimes(Jx, dz)
-        return (g + ca.mtimes(Jq, dq)) if nf else g, fz
+        return (g + ca.mtimes(Jq, dq)) if nf and seeds else g, fz
 
     g0, f0 = rate(0, dx)
     rows, c = [], 1
     for nn in sequence:
         hn, dhn = h / nn, dh / nn
-        z0, z1 = dx, dx + hn * g0 + ca.mtimes(f0, dhn)
+        z0, z1 = dx, (dx + hn * g0 + ca.mtimes(f0, dhn)) if seeds else dx + hn * g0
         for _ in range(nn - 1):
             g, fz = rate(c, z1)
             c += 1
-            z0, z1 = z1, z0 + 2 * hn * g + 2 * ca.mtimes(fz, dhn)
+            z0, z1 = z1, (z0 + 2 * hn * g + 2 * ca.mtimes(fz, dhn)) if seeds else z0 + 2 * hn * g
         rows.append([z1])
     best, _ = _tableau(rows, list(sequence))
-    return ca.Function(f"tangent{k}", [D, h, dx, dh, dq], [best])
+    if seeds:
+        return ca.Function(f"tangent{k}", [D, h, dx, dh, dq], [best])
+    return ca.Function(f"tangent{k}x", [D, h, dx], [best])
 
 
-def tangent_size(spx: ca.Sparsity, spq: ca.Sparsity, n: int, nf: int, sequence) -> int:
+def tangent_size(spx: ca.Sparsity, spq: ca.Sparsity, n: int, nf: int, sequence,
+                 seeds: bool = True) -> int:
     """Instructions of one direction of :func:`tangent_block`, about: per stage the sparse
     products and the recurrence's vector operations."""
     stages = 1 + sum(nn - 1 for nn in sequence)
-    return stages * (2 * (spx.nnz() + spq.nnz()) + 6 * n) + 3 * n * len(sequence) ** 2
+    per = 2 * (spx.nnz() + spq.nnz()) + 5 * n if seeds else 2 * spx.nnz() + 2 * n
+    return stages * per + 3 * n * len(sequence) ** 2
 
 
 def _tangent_flow(field, sequence, n: int, m: int, free: tuple[int, ...]):
-    """The stage function and a tangent block for a composed explicit flow: both compiled
-    through the disk cache (the stage function keyed by the field's content, the block by
-    its sparsities and sizes only), memoised per process."""
-    nf, d = len(free), n + 1 + len(free)
+    """``(stage, block_x, k, block_hq)`` for a composed explicit flow: the stage function,
+    a tangent block for ``k`` directions of the start state and one for the step length's
+    and the free parameters' directions, compiled through the disk cache (the stage
+    function keyed by the field's content, the blocks by their sparsities and sizes only),
+    memoised per process."""
+    nf = len(free)
     xs, ps = ca.SX.sym("x", n), ca.SX.sym("p", m)
     content = hashlib.sha256(ca.Function("field", [xs, ps], [field(xs, ps)]).serialize()
                              .encode()).hexdigest()
@@ -181,16 +188,21 @@ def _tangent_flow(field, sequence, n: int, m: int, free: tuple[int, ...]):
                                 repr(free), name=f"stage_{content[:8]}")
         _BLOCKS[key] = (stage, spx, spq)
     stage, spx, spq = _BLOCKS[key]
-    per = tangent_size(spx, spq, n, nf, sequence)
-    k = max(1, min(d, int(BLOCK_INSTRUCTIONS // max(per, 1))))
-    k = math.ceil(d / math.ceil(d / k))
+    per = tangent_size(spx, spq, n, nf, sequence, seeds=False)
+    k = max(1, min(n, int(BLOCK_INSTRUCTIONS // max(per, 1))))
+    k = math.ceil(n / math.ceil(n / k))
     shape = hashlib.sha256((spx.serialize() + spq.serialize()).encode()).hexdigest()
-    bkey = ("tangent", shape, n, nf, tuple(sequence), k, compiled.mode(), str(compiled.cache_dir()))
-    if bkey not in _BLOCKS:
-        _BLOCKS[bkey] = compiled.cached(
-            lambda: tangent_block(spx, spq, n, nf, sequence, k), "tangent-block", shape,
-            str(n), str(nf), repr(tuple(sequence)), str(k), name=f"tangent{k}_{shape[:8]}")
-    return stage, _BLOCKS[bkey], k
+    out = []
+    for seeds, kk in ((False, k), (True, 1 + nf)):
+        bkey = ("tangent", shape, n, nf, tuple(sequence), kk, seeds, compiled.mode(),
+                str(compiled.cache_dir()))
+        if bkey not in _BLOCKS:
+            _BLOCKS[bkey] = compiled.cached(
+                lambda seeds=seeds, kk=kk: tangent_block(spx, spq, n, nf, sequence, kk, seeds),
+                "tangent-block", shape, str(n), str(nf), repr(tuple(sequence)), str(kk),
+                str(seeds), name=f"tangent{kk}{'' if seeds else 'x'}_{shape[:8]}")
+        out.append(_BLOCKS[bkey])
+    return stage, out[0], k, out[1]
 
 
 def composed_flow(step: ca.Function, steps: int, weights: list[float] | None,
@@ -236,20 +248,22 @@ def _composed_tangent(field, sequence, n: int, m: int, steps: int,
                       weights: list[float] | None, free: tuple[int, ...],
                       name: str) -> ca.Function:
     """:func:`composed_flow` for an explicit step: per step one call of the stage
-    function and the tangent blocks (mapped over the directions) on its stage data."""
+    function, the start state's tangent blocks (mapped over its directions) and one block
+    for the step length's and the free parameters' directions, on its stage data."""
     nf, d = len(free), n + 1 + len(free)
-    stage, block, k = _tangent_flow(field, sequence, n, m, free)
-    blocks = math.ceil(d / k)
-    pad = blocks * k - d
-    eh = ca.DM.zeros(1, d + pad)
-    eh[0, n] = 1.0
-    dq = ca.DM.zeros(nf, d + pad)
+    stage, block_x, k, block_hq = _tangent_flow(field, sequence, n, m, free)
+    blocks = math.ceil(n / k)
+    pad = blocks * k - n
+    eh = ca.DM.zeros(1, 1 + nf)
+    eh[0, 0] = 1.0
+    dq = ca.DM.zeros(nf, 1 + nf)
     for j in range(nf):
-        dq[j, n + 1 + j] = 1.0
+        dq[j, 1 + j] = 1.0
     x, S, hw, p = ca.MX.sym("x", n), ca.MX.sym("S", n, d), ca.MX.sym("hw", 2), ca.MX.sym("p", m)
-    Sp = ca.horzcat(S, ca.MX.zeros(n, pad)) if pad else S
+    Sx = ca.horzcat(S[:, :n], ca.MX.zeros(n, pad)) if pad else S[:, :n]
     x1, err, D = stage(x, hw[0], p)
-    S1 = block.map(blocks)(D, hw[0], Sp, hw[1] * eh, dq)[:, :d]
+    S1x = block_x.map(blocks)(D, hw[0], Sx)
+    S1 = ca.horzcat(S1x[:, :n] if pad else S1x, block_hq(D, hw[0], S[:, n:], hw[1] * eh, dq))
     one = ca.Function(f"{name}_step", [x, S, hw, p], [x1, S1, err, S1.T])
     acc = one.mapaccum(f"{name}_steps", steps, [0, 1], [0, 1])
     a, b, q, P = ca.MX.sym("x0", n), ca.MX.sym("h"), ca.MX.sym("q", nf), ca.MX.sym("p", m)

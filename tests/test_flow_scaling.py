@@ -151,9 +151,9 @@ def test_sensitivity_blocks_of_fewer_directions_give_the_same_kernel(monkeypatch
     else:
         n, mp = len(m.state_names), m.psym.shape[0]
         _, spx, spq = sensitivity.tangent_parts(fl.field, n, mp, fl.sequence, free)
-        per = sensitivity.tangent_size(spx, spq, n, len(free), fl.sequence)
+        per = sensitivity.tangent_size(spx, spq, n, len(free), fl.sequence, seeds=False)
         monkeypatch.setattr(sensitivity, "BLOCK_INSTRUCTIONS", per * per_block + 1)
-        prefix = f"tangent{per_block}"
+        prefix = f"tangent{per_block}x"
     a = Cycle(m, "stick-slip", UNROLLED, plan).kernel(free, pinned)
     b = Cycle(m, "stick-slip", STEPWISE, plan).kernel(free, pinned)
     blocks = [g for g in b.find_functions() if g.name().startswith(prefix)]
@@ -163,6 +163,41 @@ def test_sensitivity_blocks_of_fewer_directions_give_the_same_kernel(monkeypatch
     pv = m.pvec(m.values)
     ya, yb = Evaluator(a)(u, pv), Evaluator(b)(u, pv)
     assert np.any(ya != 0) and rel(yb, ya) < 1e-12
+
+
+@pytest.mark.parametrize("per_block", [1, 2, 3])
+def test_composed_tangent_flow_equals_the_unrolled_jacobian(monkeypatch, per_block):
+    """The composed flow's node sensitivities (blocks of 1, 2 with a padded second block,
+    and 3 directions of a 3-state field, a mesh of unequal steps, two free parameters)
+    against the Jacobian of the unrolled nodes."""
+    from contin import sensitivity
+    from contin.flow import _step_function, _weights
+    monkeypatch.setenv("CONTIN_COMPILE", "off")
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 3)
+    field = lambda x, p: ca.vertcat(x[1] * p[0], -ca.sin(x[0]) - p[2] * x[1] ** 3,
+                                    x[0] * x[1] - ca.exp(-x[2]) * p[0])
+    seq, free, steps = (2, 4, 6), (0, 2), 5
+    _, spx, spq = sensitivity.tangent_parts(field, 3, 3, seq, free)
+    per = sensitivity.tangent_size(spx, spq, 3, 2, seq, seeds=False)
+    monkeypatch.setattr(sensitivity, "BLOCK_INSTRUCTIONS", per * per_block + 1)
+    w = _weights(steps, (1, 3, 2, 5, 2))
+    step = _step_function(field, 3, 3, seq, "explicit")
+    fl = sensitivity.composed_flow(step, steps, w, free, "t", field, seq)
+    assert any(g.name().startswith(f"tangent{per_block}x") for g in fl.find_functions())
+    x0, h = ca.SX.sym("x0", 3), ca.SX.sym("h")
+    q = ca.SX.sym("q", 2)
+    pe = ca.vertcat(q[0], p[1], q[1])
+    xs, nodes = x0, []
+    for j in range(steps):
+        xs = step(xs, h * w[j], pe)[0]
+        nodes.append(xs)
+    Z = ca.vertcat(*nodes)
+    ref = ca.Function("ref", [x0, h, q, p], [Z, ca.jacobian(Z, ca.vertcat(x0, h, q))])
+    args = (np.array([0.3, -0.5, 0.1]), 0.06, np.array([1.2, 0.7]), np.array([0.0, 0.4, 0.0]))
+    X, _, S = fl(*args)
+    Zr, Sr = ref(*args)
+    assert np.max(np.abs(np.array(X).ravel(order="F") - np.array(Zr).ravel())) < 1e-14
+    assert np.max(np.abs(np.array(S) - np.array(Sr))) < 1e-13
 
 
 def test_tangent_block_is_the_steps_forward_derivative():
@@ -324,8 +359,9 @@ def test_composed_kernel_runs_compiled_step_blocks(tmp_path, monkeypatch):
     compiled._LOADED.clear()
     lib = Cycle(m, "stick-slip", STEPWISE, plans[0]).kernel(free)
     libs = sorted(tmp_path.glob("*.so"))
-    # per mode a stage function and a tangent block (blocks of equal sparsity are shared)
-    assert lib.is_a("MXFunction") and 3 <= len(libs) <= 4
+    # per mode a stage function and two tangent blocks (the start state's directions, the
+    # step length's and parameter's); blocks of equal sparsity would be shared
+    assert lib.is_a("MXFunction") and 4 <= len(libs) <= 6
     assert any(g.is_a("External") for g in lib.find_functions())
     compiled._LOADED.clear()
     lib2 = Cycle(m, "stick-slip", STEPWISE, plans[1]).kernel(free)
