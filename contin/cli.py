@@ -779,6 +779,18 @@ def _curve(model, point, param: str, bounds, options, command: str = "curve"):
     return fn(model, point, param, bounds=bounds, options=options)
 
 
+def _strict(obj):
+    """``obj`` with every non-finite number replaced by None (strict JSON: a fixed point's
+    period is ``null``, not ``NaN``)."""
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
 def cmd_fold(args) -> int:
     model, sets = model_from_args(args)
     _check_param(model, args.param, args.start, args.stop)
@@ -808,7 +820,7 @@ def cmd_fold(args) -> int:
         data = getattr(point, "data", {})
         if data:                        # classification data (Lyapunov coefficient, multipliers, ...)
             d["data"] = special.plain(data)
-        print(json.dumps(d))
+        print(json.dumps(_strict(d), allow_nan=False))
         return EXIT_OK
     others = ", ".join(f"{k}={_fmt(v)}" for k, v in point.parameters.items() if k != args.param)
     print(f"{point.kind} {point.label} of {point.object} in {args.param} "

@@ -306,3 +306,56 @@ def test_locate_and_curve_commands(capsys, tmp_path):
     w, A = b.values("w"), b.values("A")
     assert w.min() == pytest.approx(0.5) and w.max() == pytest.approx(1.5)
     assert np.max(np.abs(A - np.hypot(1 - w ** 2, 0.1 * w))) < 1e-9
+
+
+@pytest.mark.parametrize("guess, words", [
+    ("lambda v: 1 / 0", "raised ZeroDivisionError"),
+    ("lambda v: np.array([1.0, 2.0, 3.0])", "returned shape (3,), not (2,)"),
+    ("lambda v: np.array([np.nan, 0.0])", "non-finite"),
+])
+def test_a_bad_guess_function_exits_2_naming_the_object(capsys, tmp_path, user_file, guess, words):
+    """A user's guess function that raises or returns the wrong shape is bad input (exit 2,
+    one line naming the object), not an internal error."""
+    (tmp_path / "badguess.py").write_text(
+        "import numpy as np\nfrom mymodel import oscillator\nfrom contin import CycleObject\n\n"
+        "def model():\n    m = oscillator()\n"
+        f"    m.add_object(CycleObject('bad', ('slip', 'stick'), {guess}))\n    return m\n")
+    import sys
+    sys.path.insert(0, str(tmp_path))
+    try:
+        code, out, err = run(capsys, "branch", f"{tmp_path / 'badguess.py'}:model", "--object", "bad",
+                             "--param", "Omega2", "--from", "4.6", "--to", "4.7")
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("mymodel", None)
+    assert code == 2, err
+    one_line(err)
+    assert "guess function of object bad" in err and words in err, err
+
+
+def test_fold_json_is_strict_json_for_a_fixed_point(capsys, tmp_path):
+    """`contin fold --json` of a fixed point's special point (a spring's equilibrium
+    reaching the stop at F = k g = 1): its period does not exist and is null (not NaN,
+    which strict JSON parsers refuse)."""
+    import json
+    (tmp_path / "spring.py").write_text(textwrap.dedent('''
+        import numpy as np
+        from contin import FixedPointObject, HybridModel, Parameter
+
+        def model():
+            m = HybridModel("spring", ["x", "v"], [Parameter("F", 0.5, "", -10, 10)])
+            x, v = m.x[0], m.x[1]
+            m.add_mode("free", [v, m.p["F"] - x - 0.2 * v])
+            m.add_mode("contact", [v, m.p["F"] - x - 10 * (x - 1) - 0.2 * v])
+            m.add_surface("touch", x - 1, +1)
+            m.add_surface("leave", x - 1, -1)
+            m.add_transition("free", "touch", "contact")
+            m.add_transition("contact", "leave", "free")
+            m.add_object(FixedPointObject("eq", "free", lambda p: np.array([p["F"], 0.0])))
+            return m
+    '''))
+    code, out, err = run(capsys, "fold", f"{tmp_path / 'spring.py'}:model", "--param", "F",
+                         "--object", "eq", "--label", "boundary:touch", "--json")
+    assert code == 0, err
+    d = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+    assert d["period"] is None and abs(d["value"] - 1.0) < 1e-10

@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 
 from .. import compiled
+from ..errors import ContinError, ModelError
 from ..flow import IntegrationOptions, SegmentPlan, differentiates_lifted, lifting
 from ..model import HybridModel
 from ..sensitivity import composed_flow
@@ -208,6 +209,32 @@ class Problem:
     def guess(self, values: Mapping[str, float]) -> np.ndarray:
         """An initial approximation of ``u`` at the parameter values (not yet Newton-refined)."""
         raise NotImplementedError
+
+    def declared_guess(self, values: Mapping[str, float]) -> np.ndarray:
+        """The object's own guess function at ``values``: a finite state of the model's
+        dimension, or a ModelError naming the object (a user's function that raises or
+        returns something else is bad input, not an internal error)."""
+        n = len(self.model.state_names)
+        try:
+            x = self.decl.guess(values)
+        except ContinError:
+            raise
+        except Exception as e:
+            raise ModelError(f"the guess function of object {self.obj_name} raised "
+                             f"{type(e).__name__}: {' '.join(str(e).split())[:200]}") from None
+        try:
+            x = np.asarray(x, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelError(f"the guess function of object {self.obj_name} returned "
+                             f"{type(x).__name__}, not {n} numbers") from None
+        if x.shape != (n,):
+            raise ModelError(f"the guess function of object {self.obj_name} returned shape "
+                             f"{x.shape}, not ({n},) (one value per state: "
+                             f"{', '.join(self.model.state_names)})")
+        if not np.all(np.isfinite(x)):
+            raise ModelError(f"the guess function of object {self.obj_name} returned a "
+                             f"non-finite state {x.tolist()}")
+        return x
 
     def stability(self, S: np.ndarray) -> tuple[bool, np.ndarray]:
         """Stability flag and eigenvalues/multipliers from the point data matrix ``S``."""

@@ -133,7 +133,7 @@ class Cycle(Problem):
         return self._x0[i]
 
     def guess(self, values: Mapping[str, float]) -> np.ndarray:
-        x = np.asarray(self.decl.guess(values), dtype=float)
+        x = self.declared_guess(values)
         return simulate.cycle_guess(self.model, self.signature, x, values, name=self.obj_name)
 
     def stabilities(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

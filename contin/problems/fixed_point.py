@@ -82,7 +82,7 @@ class FixedPoint(Problem):
         return x, ex
 
     def guess(self, values: Mapping[str, float]) -> np.ndarray:
-        return np.asarray(self.decl.guess(values), dtype=float)
+        return self.declared_guess(values)
 
     def stabilities(self, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # a non-finite Jacobian (extreme parameter values) has no eigenvalues: NaN, unstable

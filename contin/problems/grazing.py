@@ -94,7 +94,7 @@ class Grazing(Problem):
         return self._x0
 
     def guess(self, values: Mapping[str, float]) -> np.ndarray:
-        xg = np.asarray(self.decl.guess(values), dtype=float)
+        xg = self.declared_guess(values)
         return simulate.grazing_guess(self.model, self.decl, xg, values)
 
     def stability(self, S: np.ndarray) -> tuple[bool, np.ndarray]:
