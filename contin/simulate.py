@@ -58,28 +58,78 @@ class _Exits:
         self.constant = ca.jacobian(field, x).nnz() == 0
         self._field_sx = field
         self._model = model
-        self._steppers: dict[float, Evaluator] = {}
+        #: per integration sign (and, for a constant field, the watched surfaces)
+        self._steppers: dict = {}
 
-    def stepper(self, sign: float) -> Evaluator:
+    def stepper(self, sign: float, watched: Sequence[str] = ()) -> Evaluator:
         """``([x; h], p) -> [x(h); error estimate; probe]``: one step of the extrapolated
         midpoint rule (sequence :data:`SIM_SEQUENCE`) of ``sign * field`` and, at the step's
         end, the probe: every surface's guard (in :attr:`slot` order), every guard's rate
         along the (unsigned) field, and ``max |field|`` (one call gives what the watched
-        events of :func:`segment` read)."""
-        if sign not in self._steppers:
+        events of :func:`segment` read).
+
+        A constant field's step is exact, so its own error estimate is zero whatever the
+        step; a guard, though, can be any function of time along the straight line.  For a
+        constant field the ``watched`` guards are therefore integrated along with the state
+        (``g' = grad g . field``, from ``g`` at the step's start) and the error estimate is
+        that of the extended system: the step length resolves the watched guards' variation
+        as it resolves the state's in other modes (a guard linear along the line keeps an
+        estimate of zero: long steps).  The state and the probe are the exact ones."""
+        watched = tuple(watched) if self.constant else ()
+        key = (sign, watched) if watched else sign
+        if key not in self._steppers:
             m = self._model
-            fn = ca.Function("f", [m.x, m.psym], [sign * self._field_sx])
-            step = _step_function(lambda x, q: fn(x, q), self.n, m.psym.shape[0], SIM_SEQUENCE,
-                                  EXPLICIT)
-            xh = ca.SX.sym("xh", self.n + 1)
-            x1, err = step(xh[:self.n], xh[self.n], m.psym)
             guards = [s.guard for s in m.surfaces.values()]
             rates = [ca.jtimes(g, m.x, self._field_sx) for g in guards]
+            xh = ca.SX.sym("xh", self.n + 1)
+            if watched:
+                # the state and the watched guards: z = [x; g], z' = sign [field; g's rate]
+                k = len(watched)
+                fz = ca.Function("fz", [m.x, m.psym], [sign * ca.vertcat(
+                    self._field_sx, *[rates[self.slot[name]] for name in watched])])
+                g0 = ca.Function("g0", [m.x, m.psym],
+                                 [ca.vertcat(*[guards[self.slot[name]] for name in watched])])
+                step = _step_function(lambda z, q: fz(z[:self.n], q), self.n + k,
+                                      m.psym.shape[0], SIM_SEQUENCE, EXPLICIT)
+                x0, h = xh[:self.n], xh[self.n]
+                _, err = step(ca.vertcat(x0, g0(x0, m.psym)), h, m.psym)
+                v = fz(x0, m.psym)
+                x1 = x0 + h * v[:self.n]                       # the exact straight line
+                # a polynomial guard is integrated exactly (an estimate of zero) yet can
+                # turn twice within a long step, which the turning-point events (a sign
+                # change of the rate between the step's ends) would not see: the rates
+                # sampled along the step may change sign once at most, else the step is
+                # rejected.  A sample counts only where the rate's effect over the step
+                # exceeds rounding (a rate that is zero but for rounding never rejects).
+                samples = [fz(x0 + (c * h) * v[:self.n], m.psym)[self.n:]
+                           for c in np.linspace(0.0, 1.0, TURN_SAMPLES + 1)]
+                g_0 = g0(x0, m.psym)
+                turns = ca.SX(0)
+                for i in range(k):
+                    r = [smp[i] for smp in samples]
+                    big = 0 * r[0]
+                    for ri in r:
+                        big = ca.fmax(big, ca.fabs(ri))
+                    floor = 1e-8 * big + 1e-12 * (1 + ca.fabs(g_0[i])) / ca.fabs(h)
+                    sg = [ca.if_else(ca.fabs(ri) > floor, ca.sign(ri), 0) for ri in r]
+                    # sign changes between the samples that count (a zero sample between
+                    # two of opposite signs is a change too)
+                    changes, last = ca.SX(0), sg[0]
+                    for b in sg[1:]:
+                        changes = changes + (last * b < 0)
+                        last = ca.if_else(b != 0, b, last)
+                    turns = ca.fmax(turns, changes)
+                err = err + ca.if_else(turns > 1, 1e30, 0)
+            else:
+                fn = ca.Function("f", [m.x, m.psym], [sign * self._field_sx])
+                step = _step_function(lambda x, q: fn(x, q), self.n, m.psym.shape[0],
+                                      SIM_SEQUENCE, EXPLICIT)
+                x1, err = step(xh[:self.n], xh[self.n], m.psym)
             probe = ca.Function("probe", [m.x, m.psym],
                                 [ca.vertcat(*guards, *rates, ca.norm_inf(self._field_sx))])
-            self._steppers[sign] = Evaluator(ca.Function(
+            self._steppers[key] = Evaluator(ca.Function(
                 "sim_step", [xh, m.psym], [ca.densify(ca.vertcat(x1, err, probe(x1, m.psym)))]))
-        return self._steppers[sign]
+        return self._steppers[key]
 
 
 def _fns(model: HybridModel, mode: str) -> _Exits:
@@ -107,6 +157,9 @@ class _Budget(Exception):
 #: Step-number sequence of the simulations' explicit extrapolation (order 12; its error
 #: estimate is that of the order-10 entry: long steps, few Python round trips).
 SIM_SEQUENCE = (2, 4, 6, 8, 10, 12)
+#: Points (after the start) at which a constant field's step samples the watched guards'
+#: rates: more than one sign change among them rejects the step (see ``_Exits.stepper``).
+TURN_SAMPLES = 12
 #: Vector-field evaluations of one such step.
 _STEP_EVALUATIONS = sum(SIM_SEQUENCE) - len(SIM_SEQUENCE) + 1
 
@@ -249,6 +302,40 @@ def _explicit_ivp(step, p: np.ndarray, t0: float, t1: float, x0: np.ndarray, rto
                      [np.array(v).reshape(-1, len(x)) for v in y_events], dense)
 
 
+def _hidden_before_stop(t: np.ndarray, X: np.ndarray, dense, events: list, dirs: list,
+                        names: list, found: list, t_max: float,
+                        t_now: float) -> list[tuple[float, int, str]]:
+    """Crossings (``(time, index, name)``) before the integration's stop (the first of the
+    ``found`` crossings, else its last time) which it could not see: it compared the guards
+    at the full steps' ends, and the stop (a terminal event inside a step) came earlier.  A
+    guard on its approach side at the start of the stop's step and past the surface at the
+    stop crossed in between (placed by bisection on the dense solution)."""
+    stop = min(found)[0] if found else t[-1]
+    if dense is None or not names or len(t) < 2 or not (found or stop < t_max):
+        return []
+    tol = 1e-12 * (1.0 + abs(stop))
+    at_stop = {k for te, k, _ in found if te <= stop + tol}
+    j = max(int(np.searchsorted(t, stop, side="left")) - 1, 0)
+    ta, xa = t[j], X[:, j]
+    if not ta < stop:
+        return []
+    xb = dense(stop)
+    out = []
+    for k, name in enumerate(names):
+        if k in at_stop:
+            continue                    # its own crossing is the stop
+        e, d = events[k], dirs[k]
+        ga, gb = float(e(ta, xa)), float(e(stop, xb))
+        if not ((d > 0 and ga < 0 <= gb) or (d < 0 and ga > 0 >= gb) or
+                (d == 0 and ga * gb < 0)):
+            continue
+        fun = lambda tt, e=e: float(e(tt, dense(tt)))
+        te = illinois(fun, ta, stop, ga, gb, xtol=1e-14 * (1.0 + abs(stop)))
+        if t_now < te < stop - tol:
+            out.append((te, k, name))
+    return out
+
+
 def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, float],
             t_max: float, backward: bool = False, surface: str | Sequence[str] | None = None,
             rtol: float = 1e-11, atol: float = 1e-11, t0: float = 0.0,
@@ -368,11 +455,13 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
             else:
                 f0 = float(np.max(np.abs(fx.field(x, pv))))
                 scale = 1.0 + float(np.max(np.abs(x)))
-                # a constant field's steps are exact: the first as long as the state's size
+                # a constant field's state is exact: the first step as long as the state's
+                # size, then as long as the watched guards' variation along the line allows
+                # (the stepper's error estimate is theirs, see _Exits.stepper)
                 h0 = (1.0 if fx.constant else 0.05) * scale / f0 if f0 > 0 else np.inf
                 if rot > 0:
                     h0 = min(h0, 0.5 / rot)
-                sol = _explicit_ivp(fx.stepper(sgn), pv, t_now, t_max, x, min(rtol, atol),
+                sol = _explicit_ivp(fx.stepper(sgn, names), pv, t_now, t_max, x, min(rtol, atol),
                                     events + turns + extra, EXPLICIT_EVALUATIONS, h0)
         except _Budget:
             if method == "Radau":
@@ -404,6 +493,10 @@ def segment(model: HybridModel, mode: str, x0: np.ndarray, values: Mapping[str, 
                     break
             if np.isfinite(first):
                 found.append((first, k, name))
+        # the integration stopped inside its last step (a terminal event there): a guard
+        # that crossed before that point and came back by the full step's end (e.g. with its
+        # turning point at or past the stop) was not seen; its sign at the stop shows it
+        found += _hidden_before_stop(t, X, sol.sol, events, dirs, names, found, t_max, t_now)
         if not found:
             ts.append(t[1:])
             xs.append(X[:, 1:])

@@ -111,6 +111,136 @@ def test_constant_field_is_a_straight_line_to_the_surface():
     assert np.allclose(seg.x[0], 0.3 + 0.7 * seg.t, rtol=0, atol=1e-13)
 
 
+def _first_crossing(g, t_end, direction, n=200_001):
+    """First crossing of ``g`` (a numpy-vectorised function of time) in ``direction`` on
+    [0, t_end]: the first sign change on a fine grid, then bisection to rounding."""
+    tt = np.linspace(0.0, t_end, n)
+    gg = g(tt)
+    crossed = (gg[:-1] > 0) & (gg[1:] <= 0) if direction < 0 else (gg[:-1] < 0) & (gg[1:] >= 0)
+    if not crossed.any():
+        return None
+    j = int(np.argmax(crossed))
+    a, b = tt[j], tt[j + 1]
+    ga = g(np.array([a]))[0]
+    for _ in range(200):
+        mid = 0.5 * (a + b)
+        if mid in (a, b):
+            break
+        gm = g(np.array([mid]))[0]
+        if (gm > 0) == (ga > 0):
+            a, ga = mid, gm
+        else:
+            b = mid
+    return 0.5 * (a + b)
+
+
+def _forced_stick(A: float = 0.879, w: float = 0.7, Fs: float = 0.4) -> HybridModel:
+    """A sticking mass under harmonic forcing: in "stick" the forcing phase advances at a
+    constant rate and the position stays (th' = w, x' = 0: a constant field); it releases
+    where the friction needed, A cos(th) - x, falls to -Fs."""
+    m = HybridModel("forced-stick", ["th", "x"], [Parameter("A", A), Parameter("w", w),
+                                                  Parameter("Fs", Fs)])
+    th, x = m.x[0], m.x[1]
+    m.add_mode("stick", [m.p["w"] + 0 * th, 0 * x])
+    m.add_mode("slip", [m.p["w"] + 0 * th, 0 * x])
+    m.add_surface("release", m.p["A"] * ca.cos(th) - x + m.p["Fs"], -1)
+    m.add_transition("stick", "release", "slip")
+    return m
+
+
+def _old_first_step_hides_two_crossings(g, rate, h):
+    """The guard has the same sign and the same sign of rate at both ends of [0, h] (the
+    step a constant field used to take first: the state's size over its speed) while
+    crossing zero twice inside it."""
+    tt = np.linspace(0.0, h, 100_001)
+    changes = int(np.count_nonzero(np.diff(np.sign(g(tt)))))
+    return g(np.array([0.0]))[0] * g(np.array([h]))[0] > 0 and \
+        rate(0.0) * rate(h) > 0 and changes == 2
+
+
+@pytest.mark.parametrize("A, w, Fs, th0, x0", [
+    (0.879, 0.7, 0.4, -0.571, 0.7),         # the tester's start: the dip spanned by a step
+    (0.879, 0.7, 0.4, 5.0, 0.1),
+    (0.879, 1.9, 0.4, -4.0, -0.399),        # a shallow release (the guard dips to -0.08)
+    (0.879, 0.3, 0.25, 7.5, -0.3),
+    (10.8, 0.7, 0.4, -1.0, -5.0),           # both crossings inside the old first step
+])
+def test_sticking_mass_releases_at_the_closed_form_time(A, w, Fs, th0, x0):
+    """In stick x stays and th = th0 + w t: the release is the first downward root of
+    A cos(th0 + w t) - x0 + Fs (found here on a fine grid and by bisection).  Steps along
+    the constant field used to grow without bound (their own error is zero), so a step
+    could span the guard's whole dip below zero and the release was missed."""
+    m = _forced_stick(A, w, Fs)
+    g = lambda t: A * np.cos(th0 + w * t) - x0 + Fs
+    t_end = 40.0
+    t_ref = _first_crossing(g, t_end, -1)
+    assert t_ref is not None and g(np.array([0.0]))[0] > 0
+    segs = simulate.hybrid(m, "stick", np.array([th0, x0]), m.values, t_end)
+    assert segs[0].ended_on == "release", [(s.t[-1], s.ended_on) for s in segs]
+    assert abs(segs[0].t[-1] - t_ref) < 1e-9
+    assert np.allclose(segs[0].x[:, -1], [th0 + w * t_ref, x0], rtol=0, atol=1e-9)
+    if A > 10:
+        # the case is what it says: the old first step hid both crossings
+        assert _old_first_step_hides_two_crossings(
+            g, lambda t: -A * w * math.sin(th0 + w * t), (1 + max(abs(th0), abs(x0))) / w)
+        # closed form: cos(th) = (x0 - Fs) / A = -1/2 first at th = 2 pi / 3
+        assert abs(segs[0].t[-1] - (2 * math.pi / 3 - th0) / w) < 1e-9
+
+
+def test_random_stick_starts_release_at_the_closed_form_time():
+    m = _forced_stick()
+    A, w, Fs = 0.879, 0.7, 0.4
+    rng = np.random.default_rng(3)
+    seen = 0
+    while seen < 12:
+        th0, x0 = rng.uniform(-10, 10), rng.uniform(Fs - A, Fs + A)
+        g = lambda t: A * np.cos(th0 + w * t) - x0 + Fs
+        if g(np.array([0.0]))[0] <= 1e-6:
+            continue                    # released already
+        seen += 1
+        t_ref = _first_crossing(g, 30.0, -1, n=60_001)
+        seg = simulate.segment(m, "stick", np.array([th0, x0]), m.values, 30.0,
+                               rtol=1e-9, atol=1e-9)        # the cycle guesses' tolerance
+        assert seg.ended_on == "release" and abs(seg.t[-1] - t_ref) < 1e-8, (th0, x0)
+
+
+def test_a_crossing_before_a_terminal_event_inside_the_step_is_seen():
+    """The release guard dips below zero and back within one (resolved) step, its turning
+    point exactly where a terminal section (th = pi, a phase reset) stops the step: the
+    guard's sign at the stop shows the release before it (it was found one forcing period
+    late)."""
+    A, w, Fs, th0, x0 = 0.49, 0.7, 0.4, 2.385, -0.0166
+    m = _forced_stick(A, w, Fs)
+    th = m.x[0]
+    m.add_surface("phase", th - math.pi, +1)
+    m.add_transition("stick", "phase", "stick", reset=[th - 2 * math.pi, m.x[1]])
+    g = lambda t: A * np.cos(th0 + w * t) - x0 + Fs
+    t_ref = _first_crossing(g, 10.0, -1)
+    assert t_ref < (math.pi - th0) / w
+    segs = simulate.hybrid(m, "stick", np.array([th0, x0]), m.values, 10.0)
+    assert segs[0].ended_on == "release", [(s.t[-1], s.ended_on) for s in segs]
+    assert abs(segs[0].t[-1] - t_ref) < 1e-9
+
+
+def test_polynomial_guard_turning_twice_in_one_step_is_seen():
+    """A guard polynomial along a constant field is integrated exactly (an error estimate
+    of zero): the rates sampled along the step reject a step in which it turns twice.
+    Drift s' = 1 from s = 2 with the guard (s - 2.5)(s - 3)(s - 5.5)(s - 6), falling: the
+    old first step [2, 5] has the guard positive and falling at both ends and missed the
+    crossing at s = 2.5 (the next step found s = 5.5)."""
+    m = HybridModel("quartic", ["s", "y"], [Parameter("u", 1.0)])
+    s, y = m.x[0], m.x[1]
+    m.add_mode("drift", [m.p["u"] + 0 * s, 0 * y])
+    m.add_mode("after", [0 * s, 0 * y])
+    m.add_surface("q", (s - 2.5) * (s - 3) * (s - 5.5) * (s - 6) + y, -1)
+    m.add_transition("drift", "q", "after")
+    q = lambda t: (2 + t - 2.5) * (2 + t - 3) * (2 + t - 5.5) * (2 + t - 6)
+    dq = lambda t, e=1e-7: (q(t + e) - q(t - e)) / (2 * e)
+    assert _old_first_step_hides_two_crossings(q, dq, 3.0)
+    seg = simulate.segment(m, "drift", np.array([2.0, 0.0]), m.values, 20.0)
+    assert seg.ended_on == "q" and abs(seg.t[-1] - 0.5) < 1e-12
+
+
 def test_settling_orbit_stops_at_rest_not_at_the_state_scale():
     """With settle > 0 the integration stops where |field| falls below settle times the
     initial speed (1 + |f(x0)|), not below settle times the size of the state."""
