@@ -576,6 +576,24 @@ def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
         return summaries, stable, M
 
 
+def _meaningless(prob, events: list) -> list:
+    """``events`` without the sign changes of monitors reported where they have no meaning:
+    at the point of a terminal event of a monitor they are undefined at
+    (``Monitor.undefined_at``), e.g. a multiplier test function at the tangential arrival
+    that ends a branch, where the saltation matrix divides by the arrival rate (its
+    multipliers there are round-off, and their blow-up next to it changes the test
+    function's sign).  A zero located at a point before it stays."""
+    undefined = {mon.name: set(mon.undefined_at) for mon in prob.monitors if mon.undefined_at}
+    if not undefined:
+        return list(events)
+    ends = {}
+    for ev in events:
+        if ev.terminal:
+            ends.setdefault(ev.index, set()).add(ev.monitor)
+    return [ev for ev in events
+            if not (ev.monitor in undefined and undefined[ev.monitor] & ends.get(ev.index, set()))]
+
+
 def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     prob = system.problem
     model = system.model
@@ -591,8 +609,9 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     bad = np.nonzero(Hmin < -1e-8)[0]
     first = int(bad[bad < seed].max()) + 1 if np.any(bad < seed) else 0
     keep = int(bad[bad >= seed].min()) if np.any(bad >= seed) else npts
+    events = _meaningless(prob, tr.events)
     labels = [""] * npts
-    for ev in tr.events:
+    for ev in events:
         labels[ev.index] = ev.label
     for where in ([first - 1] if first > 0 else []) + ([keep] if keep < npts else []):
         p = P[where]
@@ -618,7 +637,7 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
         # a refined integration: kept with the branch (and its files), so that a loaded
         # branch re-checks and draws its points with the plan they were computed with
         b.meta["plan"] = [str(pl) for pl in prob.plan]
-    for ev in tr.events:
+    for ev in events:
         if first <= ev.index < keep:
             guess = None
             if ev.guess is not None:

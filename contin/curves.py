@@ -18,8 +18,10 @@ fold (non-smooth),   cycle, grazing      the tangency monitor (``transversality[
 grazing, ...                             ``limit[...]``): tangential arrival
 ===================  ==================  ===============================================
 
-The object's other monitors stay active along the curve; their zeros are
-codimension-two points, named by :mod:`contin.bifurcations.codim2` from the curve and
+The object's other monitors stay active along the curve (but those undefined at the
+pinned monitor's zero, :meth:`contin.problems.base.Problem.tracked`: on a curve of a
+tangential arrival, e.g. a grazing, the multiplier test functions are round-off and not
+tracked); their zeros are codimension-two points, named by :mod:`contin.bifurcations.codim2` from the curve and
 the point's eigenvalues or multipliers (Bogdanov-Takens and zero-Hopf on Hopf and fold
 curves, fold-flip, fold-torus, flip-torus).  Two codimension-two points are not zeros of
 a monitor and are found along the computed curve: the **Bautin** point of a Hopf curve

@@ -70,7 +70,9 @@ class System:
         self.free = list(free)
         self.free_idx = [self.model.index(n) for n in free]
         self.pinned = list(pinned)
-        self.active = [k for k in range(problem.n_monitors) if k not in self.pinned]
+        # the monitors the kernel returns: not the pinned ones, nor those that have no
+        # meaning where a pinned one vanishes (Problem.tracked)
+        self.active = problem.tracked(tuple(self.pinned))
         self.p = self.model.pvec(values)
         self.n_u = problem.n
         self.dim = self.n_u + len(free)

@@ -38,6 +38,12 @@ class Monitor:
     description ("non-smooth", "smooth", "existence").  A terminal monitor is
     positive where the object exists: a starting point where one is not is
     refused as virtual.
+
+    ``undefined_at`` names the monitors at whose zero this one has no meaning (a
+    multiplier test function at a tangential arrival, where the saltation matrix divides
+    by the arrival rate, monitor ``transversality[...]``): it is not tracked on a curve
+    that pins one of them (:meth:`Problem.tracked`), and its sign change reported at the
+    terminal zero of one of them is dropped (:func:`contin.continuation._meaningless`).
     """
 
     name: str
@@ -45,6 +51,7 @@ class Monitor:
     terminal: bool
     kind: str
     message: str
+    undefined_at: tuple[str, ...] = ()
 
 
 @dataclasses.dataclass
@@ -111,9 +118,9 @@ def _extras(ex: Expressions) -> ca.SX:
     return ca.vertcat(errors, *bounds, *[ca.vertcat(v.T, r.T, t.T) for _, v, r, t in (ex.watch or [])])
 
 
-def _rows(F: ca.SX, M: ca.SX, pinned: tuple[int, ...]) -> tuple[ca.SX, ca.SX]:
-    """``G = [F; M[pinned]]`` and the other monitors."""
-    active = [k for k in range(M.shape[0]) if k not in pinned]
+def _rows(F: ca.SX, M: ca.SX, pinned: tuple[int, ...],
+          active: list[int]) -> tuple[ca.SX, ca.SX]:
+    """``G = [F; M[pinned]]`` and the tracked monitors ``M[active]``."""
     G = ca.vertcat(F, *[M[k] for k in pinned])
     return G, (ca.vertcat(*[M[k] for k in active]) if active else ca.SX(0, 1))
 
@@ -259,14 +266,22 @@ class Problem:
         return {k: np.array(v, float) for k, v in out.items()}
 
     # -- shared machinery ----------------------------------------------------------
+    def tracked(self, pinned: tuple[int, ...] = ()) -> list[int]:
+        """The monitors evaluated (and compared along a trace) when ``pinned`` are equations:
+        all others but those undefined at the zero of a pinned one (``Monitor.undefined_at``:
+        on a curve of a tangential arrival the multiplier test functions are round-off)."""
+        names = {self.monitors[k].name for k in pinned}
+        return [k for k, mon in enumerate(self.monitors)
+                if k not in pinned and not names.intersection(mon.undefined_at)]
+
     def kernel(self, free: tuple[int, ...], pinned: tuple[int, ...] = ()) -> ca.Function:
         """The hot-path function for free parameters ``free`` (indices) with monitors
         ``pinned`` added as equations.
 
         ``kernel(u, p)`` returns one column ``[G; vec(G_y); M; vec(M_y)]``
         (column-major), with ``y = [u, p[free]]``, ``G = [F; M[pinned]]`` and
-        ``M`` the other monitors: one call, one conversion per Newton step.
-        Derivatives are taken only in the directions that are solved for.  A problem
+        ``M`` the other monitors (those of :meth:`tracked`): one call, one conversion
+        per Newton step.  Derivatives are taken only in the directions that are solved for.  A problem
         with stepwise flows (``IntegrationOptions.form``) gets the same outputs from a
         composed ``MX`` function (:meth:`_composed_kernel`, its step blocks compiled);
         the others an ``SX`` function, compiled through :func:`contin.compiled.cached`.
@@ -282,7 +297,7 @@ class Problem:
                 def build() -> ca.Function:
                     p = self._p
                     y = ca.vertcat(self._u, *[p[i] for i in free])
-                    G, M = _rows(self._F, self._M, pinned)
+                    G, M = _rows(self._F, self._M, pinned, self.tracked(pinned))
                     # one Jacobian of the stacked outputs: the forward sweeps through the flow
                     # are shared
                     GM = ca.vertcat(G, M)
@@ -333,7 +348,7 @@ class Problem:
             return None
         u, flows, F, M, extra = self._twin
         p = self._built.psym
-        G, Mact = _rows(F, M, pinned)
+        G, Mact = _rows(F, M, pinned, self.tracked(pinned))
         GM = ca.vertcat(G, Mact)
         outs = ca.vertcat(GM, extra)
         used = [fl for fl in flows if ca.depends_on(outs, ca.vertcat(ca.vec(fl.Z), ca.vec(fl.E)))]

@@ -22,10 +22,18 @@ mode and every condition the mode must hold, inside the segment.
 
 Stability: Floquet multipliers of the monodromy matrix
 ``M = S_m Phi_m ... S_1 Phi_1`` with segment fundamental matrices ``Phi_i``
-and saltation matrices ``S_i = R_x + (f_+ - R_x f_-) h_x / (h_x f_-)``.
+and saltation matrices ``S_i = R_x + (f_+ - R_x f_-) h_x / (h_x f_-)``.  At a
+tangential arrival (``h_x f_- = 0``, e.g. a grazing impact) with a jump
+``f_+ - R_x f_- != 0`` the saltation matrix is singular and the computed monodromy is
+round-off: where the jump term's gain ``|f_+ - R_x f_-| |h_x| / |h_x f_-|`` exceeds
+``1 / TANGENTIAL`` the stability matrix is NaN (multipliers unknown, not stable).  The
+multiplier test functions (``detect``) are declared undefined at the transversality
+monitors' zeros (``Monitor.undefined_at``): not tracked on a curve of a tangential
+arrival, and not reported at a branch's terminal tangency.
 """
 from __future__ import annotations
 
+import functools
 from typing import Mapping
 
 import casadi as ca
@@ -36,6 +44,10 @@ from ..model import CycleObject
 from .. import simulate
 from .base import Expressions, Monitor, Problem
 from .segments import build_segment, sampled, segment_labels
+
+#: an arrival whose saltation jump term is amplified by more than 1 / TANGENTIAL (about
+#: 1 / sqrt(eps)) is tangential to working precision: the monodromy there is not known
+TANGENTIAL = 1e-8
 
 
 class Cycle(Problem):
@@ -62,6 +74,7 @@ class Cycle(Problem):
         self.segment_time_index = [i * (n + 1) + n for i in range(k)]
         F, M, orbit, times, errors, watch, dense_watch = [], [], [], [], [], [], []
         Mono = ca.SX.eye(n)
+        tangential = []            # per arrival: its saltation matrix is round-off
         self.unknown_names = []
         for i, ((mode, exit), label) in enumerate(zip(self.signature, labels)):
             self.unknown_names += [f"{s}0[{label}]" for s in m.state_names] + [f"T[{label}]"]
@@ -101,7 +114,10 @@ class Cycle(Problem):
             Phi = ca.jacobian(xe, x0[i])
             fnext = m.vector_field(nxt)(xplus, p)
             Rxe = Rx(xe, p)
-            S = Rxe + ca.mtimes(fnext - ca.mtimes(Rxe, fminus), gx) / ca.mtimes(gx, fminus)
+            jump = fnext - ca.mtimes(Rxe, fminus)
+            rate = ca.mtimes(gx, fminus)
+            S = Rxe + ca.mtimes(jump, gx) / rate
+            tangential.append(ca.fabs(rate) < TANGENTIAL * ca.norm_2(jump) * ca.norm_2(gx))
             Mono = ca.mtimes(ca.mtimes(S, Phi), Mono)
             nodes_t = ca.horzcat(*[T[i] * c for c in self._plan[i].fractions])
             for w, (vals, rates), expr in zip(seg.watches, seg.watch_values, seg.watch_exprs):
@@ -121,11 +137,18 @@ class Cycle(Problem):
             # the flow direction at the orbit's start)
             from ..bifurcations import monitors
             self._flow0 = m.vector_field(modes[0])(x0[0], p)
+            # undefined where an arrival is tangential (the saltation matrix divides by
+            # its rate): not tracked on such a point's curve, not reported at its zero
+            arrivals = tuple(mon.name for mon in self.monitors
+                             if mon.name.startswith("transversality["))
             for d, e in monitors("cycle", Mono, self._flow0):
                 M.append(e)
-                self.monitors.append(Monitor(d.monitor, d.label, False, "smooth", d.message))
+                self.monitors.append(Monitor(d.monitor, d.label, False, "smooth", d.message,
+                                             undefined_at=arrivals))
+        # the multipliers are unknown where an arrival is tangential (see the module docstring)
+        stability = ca.if_else(functools.reduce(ca.logic_or, tangential), ca.DM.nan(n, n), Mono)
         ex = Expressions(F=ca.vertcat(*F), M=ca.vertcat(*M), orbit=orbit, orbit_time=times,
-                         orbit_modes=modes, stability=Mono, errors=ca.vertcat(*errors),
+                         orbit_modes=modes, stability=stability, errors=ca.vertcat(*errors),
                          watch=watch, dense_watch=dense_watch)
         return u, ex
 
