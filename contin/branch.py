@@ -35,6 +35,11 @@ COUNTS = ["rows", "branches"]
 VERSION = 1
 #: CSV column of a special point's data (JSON; absent from files written before it)
 DATA = "special_data"
+#: CSV cells of a row with several special points: ``special`` is a JSON array of
+#: ``{"label", "kind", "monitor", "message"}`` objects (a single point's cell,
+#: ``kind|monitor|message``, never starts with it: kinds are contin's words) and
+#: ``special_data`` the JSON array of their data, in the same order
+MANY = "["
 
 
 @dataclasses.dataclass
@@ -634,10 +639,12 @@ class Branch:
             mcols += [f"multiplier{j + 1}_re", f"multiplier{j + 1}_im"]
         header = (pcols + [f"s:{k}" for k in self.summaries] + ["stable", "label", "newton_iterations"]
                   + [f"u:{n}" for n in self.unknown_names] + mcols + [DATA] + META)
-        special = {s.index: s for s in self.special}
+        special: dict[int, list[SpecialPoint]] = {}
+        for s in self.special:
+            special.setdefault(s.index, []).append(s)
         rows = []
         for i in range(len(self)):
-            sp = special.get(i)
+            sps = special.get(i, [])
             r = {n: repr(float(self.P[i, self.parameter_names.index(n)])) for n in pcols}
             r.update({f"s:{k}": repr(float(a[i])) for k, a in self.summaries.items()})
             r.update({"stable": str(int(self.stable[i])), "label": self.labels[i],
@@ -650,8 +657,7 @@ class Branch:
                       "kind": self.kind, "free": " ".join(self.free),
                       "stop_reason": self.stop_reason if i == 0 else "",
                       "meta": json.dumps(self.meta, sort_keys=True) if i == 0 else "",
-                      "special": f"{sp.kind}|{sp.monitor}|{sp.message}" if sp else "",
-                      DATA: json.dumps(_special.encode(sp.data), sort_keys=True) if sp else ""})
+                      **_special_cells(sps, self.labels[i])})
             rows.append(r)
         return header, rows
 
@@ -681,14 +687,8 @@ class Branch:
                 labels=[r["label"] for r in body], special=[], stop_reason=r0["stop_reason"],
                 meta=json.loads(r0["meta"] or "{}"))
         for i, r in enumerate(body):
-            if r["special"]:
-                kind, monitor, msg = r["special"].split("|", 2)
-                text = r.get(DATA, "")
-                try:
-                    data = _data(json.loads(text)) if text else None
-                except json.JSONDecodeError as e:
-                    raise FileFormatError(f"special-point data of row {i + 1} is not JSON ({e.msg})") from None
-                b.special.append(b._special(i, r["label"], kind, msg, monitor, data))
+            for label, kind, monitor, msg, data in _special_entries(r, i):
+                b.special.append(b._special(i, label, kind, msg, monitor, data))
         return b
 
     @classmethod
@@ -828,6 +828,52 @@ class _naming:
         if isinstance(exc, FileFormatError) and str(self.path) not in str(exc):
             raise FileFormatError(f"{self.path}: {exc}") from None
         return False
+
+
+def _special_cells(sps: list[SpecialPoint], row_label: str) -> dict[str, str]:
+    """The ``special`` and ``special_data`` cells of a row with the special points ``sps``:
+    empty, one point as ``kind|monitor|message`` (its label is the row's), or several as
+    JSON arrays (see ``MANY``)."""
+    if not sps:
+        return {"special": "", DATA: ""}
+    if len(sps) == 1 and sps[0].label == row_label and not sps[0].kind.startswith(MANY):
+        sp = sps[0]
+        return {"special": f"{sp.kind}|{sp.monitor}|{sp.message}",
+                DATA: json.dumps(_special.encode(sp.data), sort_keys=True)}
+    return {"special": json.dumps([{"label": sp.label, "kind": sp.kind, "monitor": sp.monitor,
+                                    "message": sp.message} for sp in sps], sort_keys=True),
+            DATA: json.dumps([_special.encode(sp.data) for sp in sps], sort_keys=True)}
+
+
+def _special_entries(r: dict[str, str], i: int) -> list[tuple]:
+    """``(label, kind, monitor, message, data)`` of every special point of CSV row ``r``
+    (the ``i``-th of its branch), from the cells :func:`_special_cells` wrote."""
+    cell, text = r["special"], r.get(DATA, "")
+    if not cell:
+        return []
+    try:
+        data = json.loads(text) if text else None
+    except json.JSONDecodeError as e:
+        raise FileFormatError(f"special-point data of row {i + 1} is not JSON ({e.msg})") from None
+    if not cell.startswith(MANY):
+        kind, monitor, msg = cell.split("|", 2)
+        return [(r["label"], kind, monitor, msg, _data(data))]
+    try:
+        entries = json.loads(cell)
+    except json.JSONDecodeError as e:
+        raise FileFormatError(f"special points of row {i + 1} are not JSON ({e.msg})") from None
+    _expect(isinstance(entries, list) and entries and all(isinstance(e, dict) for e in entries),
+            f"special points of row {i + 1} must be a list of objects")
+    if data is None:
+        data = [None] * len(entries)
+    _expect(isinstance(data, list) and len(data) == len(entries),
+            f"special-point data of row {i + 1} must be a list of {len(entries)} objects")
+    out = []
+    for e, d in zip(entries, data):
+        for key in ("label", "kind", "monitor", "message"):
+            _expect(isinstance(e.get(key), str), f"special point {key} of row {i + 1} must be a string")
+        out.append((e["label"], e["kind"], e["monitor"], e["message"], _data(d)))
+    return out
 
 
 def branches_to_csv(branches: list[Branch]) -> str:
