@@ -5,7 +5,7 @@ the closed form of :mod:`bench.closed_form`), in one run:
 
 1. baseline: a cold ``locate_fold`` per parameter set (a new branch from the base value),
    per fold, and its largest error against the closed form;
-2. warm starts: the same folds inside a sweep (:class:`contin.sweep.FoldJob`, one chunk, in
+2. warm starts: the same folds inside a sweep (:class:`contin.sweep.FoldJob`, ``warm=True``, one chunk, in
    this process): per fold, the error against the closed form, the share of folds found by
    Newton's method from a neighbour and the mean number of Newton iterations; the ratio to
    the baseline;
@@ -47,7 +47,7 @@ import numpy as np
 from contin import sweep, continuation
 from contin.models import drillstring
 spec = sweep.ModelSpec({FACTORY!r}, {KWARGS!r})
-sweep.run(sweep.FoldJob(spec, "Omega2"), [{{"c1": c}} for c in np.linspace(40, 44, 4)], executor=None)
+sweep.run(sweep.FoldJob(spec, "Omega2", warm=True), [{{"c1": c}} for c in np.linspace(40, 44, 4)], executor=None)
 continuation.locate_fold(drillstring.pendulum(convention="printed", c1=41.0), "Omega2")
 """
 
@@ -98,7 +98,7 @@ def base_locate(repeat: int) -> dict:
 
 def warm(tasks) -> dict:
     from contin import sweep
-    job = sweep.FoldJob(sweep.ModelSpec(FACTORY, KWARGS), "Omega2")
+    job = sweep.FoldJob(sweep.ModelSpec(FACTORY, KWARGS), "Omega2", warm=True)
     # untimed: builds the problem and the refiner (one chunk: a locate, then Newton)
     sweep.run(job, tasks[:3], executor=None, chunk_size=3, progress=False)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -117,7 +117,7 @@ def _pool(workers: int):
     from contin import sweep
     pool = sweep.local_pool(workers)
     # start every worker and build its problem before the clock starts
-    job = sweep.FoldJob(sweep.ModelSpec(FACTORY, KWARGS), "Omega2")
+    job = sweep.FoldJob(sweep.ModelSpec(FACTORY, KWARGS), "Omega2", warm=True)
     sweep.run(job, [{"c1": 40.0 + 0.1 * i} for i in range(4 * workers)], executor=pool,
               chunk_size=1, progress=False)
     return pool
@@ -126,7 +126,7 @@ def _pool(workers: int):
 def throughput(tasks, workers: int, repeat: int) -> dict:
     """Best of ``repeat`` runs (the machine may be shared: the fastest is the least disturbed)."""
     from contin import sweep
-    job = sweep.FoldJob(sweep.ModelSpec(FACTORY, KWARGS), "Omega2")
+    job = sweep.FoldJob(sweep.ModelSpec(FACTORY, KWARGS), "Omega2", warm=True)
     pool = _pool(workers)
     walls = []
     try:

@@ -5,7 +5,7 @@ Commands::
     contin sweep MODEL --locate P (--grid NAME=A:B:N ... | --sample NAME=DIST ... --samples N
                        [--seed S]) [--curve NAME=A:B] [--object OBJ] [--label L]
                        [--set NAME=VALUE ...] [--convention C] --out DIR [--resume]
-                       [--workers N | --scheduler ADDRESS] [--chunk-size N] [--no-figure]
+                       [--workers N | --scheduler ADDRESS] [--chunk-size N] [--warm] [--no-figure]
     contin basins MODEL --x STATE=A:B --y STATE=A:B --attractor SPEC ... --t-end T --dt H
                         [--resolution N | NXxNY] [--mode0 M] [--otherwise NAME]
                         [--state NAME=VALUE ...] [--set ...] [--convention C] --out DIR
@@ -16,7 +16,10 @@ e.g. the fold) in ``P`` for every parameter set of a grid (``--grid``, several m
 product), or for ``--samples`` sets drawn from distributions (``--sample J1=normal:374:20``,
 ``uniform:LOW:HIGH``, ``lognormal:MEDIAN:SIGMA``, ``triangular:LOW:MODE:HIGH``: an
 uncertainty study with quantiles and a histogram), or, with ``--curve NAME=A:B`` and one
-``--grid``, a fold curve in ``(NAME, P)`` for every grid value (a fold surface).
+``--grid``, a fold curve in ``(NAME, P)`` for every grid value (a fold surface).  Each
+task's point is the one ``contin fold`` returns (nearest to the base value); ``--warm``
+starts each task from its chunk's nearest finished one instead (much faster, but it follows
+the neighbour's point, which can differ from ``contin fold``'s: docs/sweeps.md, section 7).
 
 ``contin basins`` classifies a grid of initial states by attractor.  Attractors:
 ``entered:MODE[:NAME]`` (the trajectory entered MODE), ``equilibrium:OBJECT:TOL[:NAME]``
@@ -83,7 +86,10 @@ def register(subparsers) -> None:
     p.add_argument("--label", default=None, help="the special point (default: the first terminal "
                                                  "non-smooth one, e.g. fold)")
     p.add_argument("--chunk-size", dest="chunk_size", type=int, default=None, metavar="N",
-                   help="tasks per chunk (warm starts act within a chunk)")
+                   help="tasks per chunk (--warm starts act within a chunk)")
+    p.add_argument("--warm", action="store_true",
+                   help="start each task from its chunk's nearest finished one (much faster; "
+                        "follows the neighbour's point, which can differ from locate's)")
     p.set_defaults(func=run)
 
     p = subparsers.add_parser("basins", help="basins of attraction on a grid of initial states")
@@ -250,7 +256,7 @@ def _sweep(args, kw) -> int:
             model.index(name)
             dists[name] = studies.parse_distribution(s.partition("=")[2])
         u = studies.uncertainty(spec, args.locate, dists, args.samples, seed=args.seed,
-                                obj=args.object, label=args.label, **kw)
+                                obj=args.object, label=args.label, warm=args.warm, **kw)
         _write(out / "uncertainty.json", json.dumps(dict(
             u.to_json(), samples=u.samples,
             values=[None if not math.isfinite(v) else v for v in u.values]), indent=1) + "\n")
@@ -276,7 +282,7 @@ def _sweep(args, kw) -> int:
         if cname in (args.locate, names[0]):
             raise OptionError("--curve parameter must differ from --locate and --grid")
         s = studies.fold_surface(spec, args.locate, cname, (lo, hi), names[0], axes[0],
-                                 obj=args.object, label=args.label, **kw)
+                                 obj=args.object, label=args.label, warm=args.warm, **kw)
         _write(out / "surface.json", json.dumps({
             "third": names[0], "param": args.locate, "curve_param": cname,
             "curves": [None if c is None else {names[0]: float(v), cname: c[cname].tolist(),
@@ -290,7 +296,7 @@ def _sweep(args, kw) -> int:
         print(f"wrote {out / 'surface.json'}")
         return _finish(s.sweep, "curve")
     tasks = [dict(zip(names, map(float, combo))) for combo in itertools.product(*axes)]
-    res = run_sweep(FoldJob(spec, args.locate, obj=args.object, label=args.label), tasks,
+    res = run_sweep(FoldJob(spec, args.locate, obj=args.object, label=args.label, warm=args.warm), tasks,
                     label=f"{args.locate} folds", **kw)
     head = names + [args.locate, "period", "method", "iterations", "error"]
     lines = [",".join(head)]

@@ -37,7 +37,7 @@ QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 @dataclasses.dataclass(frozen=True)
 class FoldCurveJob(Job):
     """Per task (a dict of parameter values, e.g. ``{"c1": 45.0}``): the special point in
-    ``param`` (warm-started, as :class:`contin.sweep.FoldJob`), continued in
+    ``param`` (located as :class:`contin.sweep.FoldJob` does, ``warm`` too), continued in
     ``curve_param`` over ``curve_bounds``.
 
     Result: ``{curve_param: array, param: array, "fold": value at the base
@@ -50,7 +50,7 @@ class FoldCurveJob(Job):
     curve_bounds: tuple[float, float]
     obj: str | None = None
     label: str | None = None
-    warm: bool = True
+    warm: bool = False
 
     def identity(self) -> dict:
         return {"job": "fold-curve", "model": self.model.identity(), "param": self.param,
@@ -117,7 +117,7 @@ class FoldSurface:
 
 def fold_surface(spec: ModelSpec, param: str, curve_param: str, curve_bounds: tuple[float, float],
                  third: str, values: Sequence[float], obj: str | None = None,
-                 label: str | None = None, **sweep_kw) -> FoldSurface:
+                 label: str | None = None, warm: bool = False, **sweep_kw) -> FoldSurface:
     """A fold curve in ``(curve_param, param)`` for each value of ``third``.
 
     Example: ``fold_surface(spec, "Omega2", "k2", (-0.5, 3), "c1", np.linspace(30, 60, 50))``.
@@ -128,7 +128,7 @@ def fold_surface(spec: ModelSpec, param: str, curve_param: str, curve_bounds: tu
     if len(values) < 1:
         raise OptionError(f"fold_surface: give at least one value of {third}")
     job = FoldCurveJob(spec, param, curve_param, (float(curve_bounds[0]), float(curve_bounds[1])),
-                       obj=obj, label=label)
+                       obj=obj, label=label, warm=warm)
     res = run(job, [{third: float(v)} for v in values], label=f"fold curves ({third})", **sweep_kw)
     return FoldSurface(third, np.asarray(values, float), param, curve_param, res.results, res)
 
@@ -265,7 +265,8 @@ class Uncertainty:
 
 def uncertainty(spec: ModelSpec, param: str, distributions: Mapping[str, Any], n: int,
                 seed: int = 0, obj: str | None = None, label: str | None = None,
-                quantiles: Sequence[float] = QUANTILES, **sweep_kw) -> Uncertainty:
+                quantiles: Sequence[float] = QUANTILES, warm: bool = False,
+                **sweep_kw) -> Uncertainty:
     """The special point in ``param`` (e.g. Omega2*) for ``n`` parameter sets drawn from
     ``distributions`` (see :func:`sample`).  Samples outside a parameter's allowed
     range are failures (recorded, left out of the statistics)."""
@@ -273,7 +274,8 @@ def uncertainty(spec: ModelSpec, param: str, distributions: Mapping[str, Any], n
         raise OptionError(f"uncertainty: {param} is the located parameter; it cannot also be drawn")
     dists = {k: _check_distribution(k, v) for k, v in distributions.items()}
     samples = sample(dists, n, seed)
-    res = run(FoldJob(spec, param, obj=obj, label=label), samples, label=f"{param} samples", **sweep_kw)
+    res = run(FoldJob(spec, param, obj=obj, label=label, warm=warm), samples,
+              label=f"{param} samples", **sweep_kw)
     vals = res.values(param)
     good = vals[np.isfinite(vals)]
     qs = {float(q): float(np.quantile(good, q)) if good.size else math.nan for q in quantiles}

@@ -653,10 +653,16 @@ class FoldJob(Job):
     the fold) of object ``obj`` in parameter ``param``, for each task: a dict of
     parameter values overriding the model's base values.
 
-    Warm start: a task starts from the nearest finished task of its chunk (relative
-    distance of the parameter values) by Newton's method on the point's defining system
+    By default every task is a full ``locate`` from the base value: the point ``locate``
+    returns (the one nearest to the base value), whatever the chunks.  With ``warm``: a task
+    starts from the nearest finished task of its chunk (relative distance of the parameter
+    values) by Newton's method on the point's defining system
     (:class:`contin.refine.Refiner`); where that fails, or gives a virtual point, or no
-    task of the chunk has finished yet, by a full ``locate`` from the base value.
+    task of the chunk has finished yet, by a full ``locate``.  Much faster (the
+    drill-string's fold: 3.3 ms a task against 95 ms), but it follows the neighbour's point:
+    where another point of the label becomes the nearest one over the grid (an impact
+    oscillator's grazing and a touching inside a segment), a warm task keeps the
+    neighbour's, so results depend on the chunks and differ from ``locate``.
 
     Result per task: ``{param: value, "period": ..., "time:<segment>": ...,
     "method": "newton" | "locate", "iterations": ...}``.
@@ -667,7 +673,7 @@ class FoldJob(Job):
     obj: str | None = None
     label: str | None = None
     bounds: tuple[float, float] | None = None
-    warm: bool = True
+    warm: bool = False
 
     def identity(self) -> dict:
         return {"job": "fold", "model": self.model.identity(), "param": self.param, "obj": self.obj,

@@ -7,6 +7,7 @@ map (every state is simulated independently, so the blocks must agree exactly).
 from __future__ import annotations
 
 import concurrent.futures as cf
+import math
 import multiprocessing
 import os
 import signal
@@ -41,7 +42,7 @@ def _check_against_closed_form(res, tasks):
 
 @pytest.fixture(scope="module")
 def serial():
-    res = sweep.run(sweep.FoldJob(SPEC, "Omega2"), TASKS, executor=None, chunk_size=4)
+    res = sweep.run(sweep.FoldJob(SPEC, "Omega2", warm=True), TASKS, executor=None, chunk_size=4)
     _check_against_closed_form(res, TASKS)
     return res
 
@@ -53,14 +54,14 @@ def test_warm_starts_agree_with_the_closed_form(serial):
     methods = [r["method"] for r in serial.results]
     assert methods.count("newton") == 12
     assert all(1 <= r["iterations"] <= 8 for r in serial.results if r["method"] == "newton")
-    cold = sweep.run(sweep.FoldJob(SPEC, "Omega2", warm=False), TASKS, executor=None, chunk_size=4)
+    cold = sweep.run(sweep.FoldJob(SPEC, "Omega2"), TASKS, executor=None, chunk_size=4)   # the default
     assert [r["method"] for r in cold.results] == ["locate"] * len(TASKS)
     assert np.allclose(cold.values("Omega2"), serial.values("Omega2"), rtol=0, atol=1e-11)
 
 
 def test_process_pool_gives_identical_results(serial):
     with cf.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        res = sweep.run(sweep.FoldJob(SPEC, "Omega2"), TASKS, executor=pool, chunk_size=4)
+        res = sweep.run(sweep.FoldJob(SPEC, "Omega2", warm=True), TASKS, executor=pool, chunk_size=4)
     assert res.results == serial.results and res.failures == serial.failures
 
 
@@ -70,7 +71,7 @@ def test_dask_local_cluster_gives_identical_results(serial):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
-        res = sweep.run(sweep.FoldJob(SPEC, "Omega2"), TASKS, executor=client.get_executor(),
+        res = sweep.run(sweep.FoldJob(SPEC, "Omega2", warm=True), TASKS, executor=client.get_executor(),
                         chunk_size=4)
     assert res.results == serial.results and res.failures == serial.failures
 
@@ -284,10 +285,33 @@ def test_grazing_of_another_model_is_warm_started_too():
     refined by Newton's method from its neighbour as well."""
     spec = sweep.ModelSpec("sweep_helpers:impact_oscillator", {})
     tasks = [{"c": c, "w": w} for c in (0.1, 0.15, 0.2) for w in (0.7, 0.75, 0.8)]
-    res = sweep.run(sweep.FoldJob(spec, "A", obj="non-impacting"), tasks, executor=None,
+    res = sweep.run(sweep.FoldJob(spec, "A", obj="non-impacting", warm=True), tasks, executor=None,
                     chunk_size=len(tasks))
     assert res.n_failed == 0, res.summary()
     assert [r["method"] for r in res.results].count("newton") == len(tasks)
     for t, r in zip(tasks, res.results):
         assert r["monitor"] == "watch[free:impact]"
         assert abs(r["A"] - 1.0 * np.hypot(1.0 - t["w"] ** 2, t["c"] * t["w"])) < 1e-9
+
+
+def test_impact_sweep_is_locate_whatever_the_chunks():
+    """The impact oscillator's grazing over (w, d): the nearest point to the base value
+    A = 1 is the grazing at the end of free.1 for w >= 0.9 and a touching inside free.2
+    elsewhere.  A sweep gives, for every task and every chunk size, what a cold locate does
+    (warm starts, which follow the neighbour's point, once gave 2.7032 instead of the
+    grazing 0.10512 at w = 0.9, d = 0.5 with chunks of 6); where the grazing is the
+    nearest point it is the closed form A_g = d hypot(k - w^2, c w)."""
+    spec = sweep.ModelSpec("contin.models.impact:model", {})
+    tasks = [{"w": w, "d": d} for w in (0.8, 0.9) for d in (0.5, 1.0, 1.5)]
+    job = sweep.FoldJob(spec, "A", obj="one-impact", label="grazing")
+    one = sweep.run(job, tasks, executor=None, chunk_size=1)
+    six = sweep.run(job, tasks, executor=None, chunk_size=len(tasks))
+    assert one.n_failed == 0 and six.n_failed == 0
+    assert one.results == six.results
+    from contin.models import impact
+    base = impact.model().values
+    for t, r in zip(tasks, one.results):
+        assert r["method"] == "locate"
+        if t["w"] >= 0.9:
+            Ag = t["d"] * math.hypot(base["k"] - t["w"] ** 2, base["c"] * t["w"])
+            assert abs(r["A"] - Ag) < 1e-9, (t, r, Ag)
