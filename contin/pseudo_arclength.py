@@ -594,7 +594,8 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
             ds = min(opts.max_step, ds * 1.5)
         elif it >= 5:
             ds = max(opts.min_step, ds * 0.6)
-        bend = curvature(t, t_new, ds)
+        # the fused step computed it; Python's iterations (state != 1) did not
+        bend = system.last_bend if state == 1 else curvature(t, t_new, ds)
         y, t = z, t_new
 
 

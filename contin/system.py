@@ -176,8 +176,11 @@ class System:
         d, m = self.dim, self._n_active
         o = 6 + 2 * d
         state = 1 if head[0] > 0 else (0 if head[0] == 0 else -1)
-        return (out[6:6 + d], it, out[6 + d:o], head[3], head[4], out[o:o + m], out[o + m:],
-                state, head[5], head[2])
+        #: the branch's curvature over this step (pseudo_arclength.curvature, computed in
+        #: the step function): the next step's bend
+        self.last_bend = out[len(out) - d:]
+        return (out[6:6 + d], it, out[6 + d:o], head[3], head[4], out[o:o + m],
+                out[o + m:len(out) - d], state, head[5], head[2])
 
     def _iteration_function(self) -> ca.Function:
         """``(z, y_pred, t, s, p) -> [z_new; |dz/s|_inf; kernel(z)]``: one Newton iteration on
@@ -243,8 +246,11 @@ class System:
         finite = total < ca.inf
         state = ca.if_else(finite, ca.if_else(conv, 1, 0), -1)
         zmax = ca.mmax(ca.fabs(z / s))
+        # the curvature over the step, normal to the new tangent (0 for a step of length 0)
+        dt = (tn - t) / ca.if_else(ds > 0, ds, 1)
+        bend = ca.if_else(ds > 0, dt - ca.dot(dt, tn) * tn, ca.DM.zeros(d))
         return ca.Function("step", [y, t, ds, c, s, p, tol, kmax],
-                           [ca.densify(ca.vertcat(state, count, zmax, body, extra))])
+                           [ca.densify(ca.vertcat(state, count, zmax, body, extra, bend))])
 
     def defect(self, y: np.ndarray) -> float:
         """How far ``y`` is from a solution, as the size of the smallest Newton update that
