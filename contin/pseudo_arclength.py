@@ -297,12 +297,17 @@ def _locate_monitor(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray,
 
 
 def _within_step(system: System, y: np.ndarray, t: np.ndarray, ds: float, z0: np.ndarray,
-                 zl: np.ndarray) -> bool:
+                 zl: np.ndarray, tol: float) -> bool:
     """Whether a point located from ``z0`` lies within the step from ``y`` it was found in
-    (not on another zero or another branch)."""
+    (not on another zero or another branch): ahead of ``y`` along the step (to the
+    location tolerance ``tol``, relative: a zero behind the step's start is not the one
+    crossed in the step, e.g. a fold already located, found again from a step where the
+    monitor changes sign through a pole), not far beyond its end."""
     s = system.scale
     along_ = float(t @ ((zl - y) / s))
-    return -0.1 * ds <= along_ <= 1.1 * ds and bool(np.linalg.norm((zl - z0) / s) <= 2 * ds)
+    behind = tol * (1.0 + float(np.max(np.abs(y / s))))
+    return (-behind <= along_ <= 1.1 * ds
+            and bool(np.linalg.norm((zl - z0) / s) <= 2 * ds))
 
 
 def _coincident(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, ds: float,
@@ -337,7 +342,7 @@ def _coincident(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, ds:
                 z0 = y + frac * (z - y)
                 try:
                     zl, itl, _, _ = _locate_monitor(system, y, z, t, km, z0, Ma[km], Mb[km], opts)
-                    if not _within_step(system, y, t, ds, z0, zl):
+                    if not _within_step(system, y, t, ds, z0, zl, opts.locate_tol):
                         raise ConvergenceError("located outside the step")
                     # the monitors and watches at the located point itself
                     _, _, Ml, _, Xl = system.evaluate(zl)
@@ -354,6 +359,88 @@ def _coincident(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, ds:
                 drop.add(i)
                 break
     return [f for i, f in enumerate(found) if i not in drop]
+
+
+def _touching(system: System, k: int, z0: np.ndarray, Xz: np.ndarray, X: np.ndarray,
+              opts: ContinuationOptions) -> tuple[np.ndarray, float, int]:
+    """Where watch ``k``, which turned non-positive in a step ending at a point with extra
+    outputs ``Xz`` (``X`` at its start), touches zero: :func:`touch` from ``z0`` and the
+    watch's interior minimum.  Raises ConvergenceError, also where the touching lies
+    outside its segment."""
+    prob = system.problem
+    tau0 = float(prob.watch_minima(Xz)[1][k])
+    if not np.isfinite(tau0):
+        tau0 = float(prob.watch_minima(X)[1][k])
+    zl, tau, itl = touch(system, k, z0, tau0, opts.locate_tol, 4 * opts.max_newton)
+    T_seg = zl[prob.segment_time_index[prob.watches[k].segment]]
+    if not 0 < tau < T_seg:
+        raise ConvergenceError("touching located outside its segment")
+    return zl, tau, itl
+
+
+#: How far the primary parameter's tangent component at a step's terminal event may be
+#: reversed, relative to its size at the step's start, and still count as a turning point
+#: at the event itself (a non-smooth fold: about 1e-9 and less, the location's error).
+TURN_AT_EVENT = 1e-3
+
+
+def _turned_before_end(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray,
+                       t_new: np.ndarray, ds: float, found: list, located: dict,
+                       X: np.ndarray, Xz: np.ndarray, Ma: np.ndarray, Mb: np.ndarray,
+                       opts: ContinuationOptions) -> bool:
+    """Whether a step whose end is virtual (a terminal monitor or watch changed sign in
+    it) turned in the primary parameter before its terminal event: a fold between the
+    last point and the event that the step jumped.
+
+    The monitors of such a step are compared beyond the event, where the solution is not
+    the branch's, and on the way they may change sign twice (a fold and a pole at the
+    event: a saltation matrix at a grazing), so a fold of the real part goes unseen and a
+    point located in the step (the event, a bound) may lie on the far side of the fold,
+    not connected to the last point along the branch.  Checked only where the primary
+    parameter's tangent component changed sign over the step: the first terminal event
+    (a monitor before a watch) is located (a monitor's location kept in ``located``, as
+    :func:`_coincident` keeps it) and the tangent there compared with the step's start.
+    Where the parameter's direction is reversed there too (by more than ``TURN_AT_EVENT``
+    times its size at the start: a fold *at* the event, e.g. a non-smooth fold where an
+    arrival becomes tangential, is no jump), the step is to be re-tried shorter.  An event
+    not located within the step is left as it was (reported unlocated, its failed location
+    kept in ``located``, not repeated).  The shorter step ends before the event (its points
+    and monitors those of the branch, the fold located as any) or contains no turn."""
+    k0 = system.n_u
+    if not t[k0] * t_new[k0] < 0:
+        return False
+    monitors = system.monitors
+    terminal = [(frac, what, k) for frac, what, k in found
+                if (what == "monitor" and monitors[k].terminal) or what == "watch"]
+    if not terminal:
+        return False
+    frac, what, k = min(terminal, key=lambda f: (f[1] != "monitor", f[0]))
+    z0 = y + frac * (z - y)
+    try:
+        if what == "monitor":
+            if k in located:
+                zl, itl, _, _ = located[k]
+                if itl < 0:
+                    raise ConvergenceError("not located")
+                J = system.evaluate(zl)[1]
+            else:
+                zl, itl, _, _ = _locate_monitor(system, y, z, t, k, z0, Ma[k], Mb[k], opts)
+                if not _within_step(system, y, t, ds, z0, zl, opts.locate_tol):
+                    raise ConvergenceError("located outside the step")
+                _, J, Ml, _, Xl = system.evaluate(zl)
+                located[k] = (zl, itl, Ml, Xl)
+        else:
+            zl, _, _ = _touching(system, k, z0, Xz, X, opts)
+            if not _within_step(system, y, t, ds, z0, zl, opts.locate_tol):
+                raise ConvergenceError("located outside the step")
+            J = system.evaluate(zl)[1]
+        t_l = tangent(J, system.scale, t)
+    except ConvergenceError:
+        # not located (reported so, as before) or no tangent there: no sign of a jump
+        if what == "monitor":
+            located.setdefault(k, (z0, -1, None, None))
+        return False
+    return bool(t_l[k0] * math.copysign(1.0, t[k0]) < -TURN_AT_EVENT * abs(t[k0]))
 
 
 def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[float, float]],
@@ -473,6 +560,11 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
             found.sort()
         later.clear()
         located: dict[int, tuple] = {}     # monitors located ahead of their turn
+        if found and _turned_before_end(system, y, z, t, t_new, ds, found, located, X, Xz,
+                                        mons[-1], Mz, opts) and ds > opts.min_step:
+            # a fold jumped on the way to a virtual end: re-tried shorter, as a jump is
+            ds = max(opts.min_step, ds / 2)
+            continue
         if found:
             found = _coincident(system, y, z, t, ds, found, located, watch_prev, wz, mons[-1],
                                 Mz, opts)
@@ -489,13 +581,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                         zl, itl, Ml, Xl = _locate_monitor(system, y, z, t, k, z0, mons[-1][k],
                                                           Mz[k], opts)
                 elif what == "watch":
-                    tau0 = float(prob.watch_minima(Xz)[1][k])
-                    if not np.isfinite(tau0):
-                        tau0 = float(prob.watch_minima(X)[1][k])
-                    zl, tau, itl = touch(system, k, z0, tau0, opts.locate_tol, 4 * opts.max_newton)
-                    T_seg = zl[prob.segment_time_index[watches[k].segment]]
-                    if not 0 < tau < T_seg:
-                        raise ConvergenceError("touching located outside its segment")
+                    zl, tau, itl = _touching(system, k, z0, Xz, X, opts)
                     _, _, Ml, _, Xl = system.evaluate(zl)
                 else:
                     lo, hi = bounds[k]
@@ -508,7 +594,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                                                 4 * opts.max_newton)
                 # the located point must lie within the step it was found in (not on
                 # another zero or another branch)
-                if not _within_step(system, y, t, ds, z0, zl):
+                if not _within_step(system, y, t, ds, z0, zl, opts.locate_tol):
                     raise ConvergenceError("located outside the step")
             except ConvergenceError:
                 # not located: no point is made up (an interpolated point solves nothing);

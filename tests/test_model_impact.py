@@ -203,3 +203,106 @@ def test_old_declaration_refused_or_right(way, one_impact_branch):
     assert b.values("A")[i0] == 1.0
     v = [float(X[1, -1]) for _, _, X in b.orbit(i0)]
     assert min(abs(x - ref[1][0]) for x in v) < 1e-8
+
+
+# ---------------------------------------------------------------------- the fold of cycles
+# Just below the grazing the one-impact orbit has a fold.  Closed form: the flight between
+# impacts is linear, x = A p(x3) + y with the unit steady response p(x3) = a (cos(x3 - theta),
+# -w sin(x3 - theta)) (a = 1 / sqrt((k - w^2)^2 + (c w)^2)) and y' = L y, L = [[0, 1], [-k, -c]].
+# An impact at phase psi with velocity u leaves (d, -e u) and one period later (M = exp(L T),
+# T = 2 pi / w) must arrive at (d, u): (M - I)((d, 0) - A p(psi)) = u (e1 + e M e1), e1 = (0, 1),
+# i.e. [r(psi), q] (A, u) = g with r = (M - I) p(psi), q = e1 + e M e1, g = (M - I)(d, 0): linear
+# in (A, u) for each psi.  Along psi, A(psi) decreases from A = 1 towards the grazing
+# (u = 0, A = c d = 0.1) but turns first, at A = 0.09997075363 (u = 0.00411), where dA/dpsi = 0
+# ([r, q] (A', u') = -A r'(psi)): stable orbits on (0.09997, 0.1].  A step of the branch from
+# A = 1 landed beyond both the fold and the grazing (u < 0, virtual) with no monitor changing
+# sign in between (the fold's multiplier +1 and the pole of the saltation matrix at u = 0),
+# and ended at the grazing; asked to stop at 0.1001 it located the bound on the virtual side.
+def _closed_form(p=BASE):
+    from scipy.linalg import expm
+    k, c, w, d, e = (p[n] for n in ("k", "c", "w", "d", "e"))
+    a, th = 1.0 / math.hypot(k - w * w, c * w), math.atan2(c * w, k - w * w)
+    M = expm(np.array([[0.0, 1.0], [-k, -c]]) * 2 * math.pi / w)
+    I2 = np.eye(2)
+    q = np.array([0.0, 1.0]) + e * M @ np.array([0.0, 1.0])
+    g = (M - I2) @ np.array([d, 0.0])
+
+    def Au(psi):
+        r = (M - I2) @ (a * np.array([math.cos(psi - th), -w * math.sin(psi - th)]))
+        dr = (M - I2) @ (a * np.array([-math.sin(psi - th), -w * math.cos(psi - th)]))
+        B = np.column_stack([r, q])
+        A, u = np.linalg.solve(B, g)
+        dA, du = np.linalg.solve(B, -A * dr)
+        return A, u, dA
+
+    return Au
+
+
+def _fold_reference():
+    from scipy.optimize import brentq
+    Au = _closed_form()
+    # the orbits with A > 0 and u up to 0.02 (near the grazing, u = 0; A < 0 is the same
+    # orbit half a period on): bracket dA/dpsi = 0
+    psis = np.linspace(-math.pi, math.pi, 3601)
+    vals = [Au(s) for s in psis]
+    pieces = [(s0, s1) for s0, s1, v0, v1 in zip(psis[:-1], psis[1:], vals[:-1], vals[1:])
+              if v0[0] > 0 and 0 < v0[1] < 0.02 and 0 < v1[1] < 0.02 and v0[2] * v1[2] < 0]
+    assert len(pieces) == 1, pieces
+    psi_f = brentq(lambda s: Au(s)[2], *pieces[0], xtol=1e-15)
+    A_f, u_f, _ = Au(psi_f)
+    return Au, psi_f, A_f, u_f
+
+
+def test_closed_form_fold_reference():
+    Au, psi_f, A_f, u_f = _fold_reference()
+    assert abs(A_f - 0.0999707536283) < 1e-12 and 0.004 < u_f < 0.0042, (A_f, u_f)
+    # the closed form against a numerical flight from the impact at phase psi_f, leaving
+    # (d, -e u_f), over one forcing period: back at the stop with velocity u_f, never beyond
+    # it (the brute-force period map's events, max_step 0.05, miss so shallow an impact)
+    from scipy.integrate import solve_ivp
+    p = dict(BASE, A=A_f)
+    rhs = field(p)
+    T = 2 * math.pi / p["w"]
+    sol = solve_ivp(lambda t, y: rhs(y), (0.0, T), [p["d"], -p["e"] * u_f, psi_f],
+                    method="DOP853", rtol=1e-13, atol=1e-14, dense_output=True)
+    assert np.max(np.abs(sol.y[:2, -1] - [p["d"], u_f])) < 1e-10, (sol.y[:2, -1], u_f)
+    assert np.max(sol.sol(np.linspace(0.0, T, 4001)[1:-1])[0]) < p["d"]
+
+
+def test_one_impact_branch_passes_the_cycle_fold(one_impact_branch):
+    b = one_impact_branch
+    _, _, A_f, u_f = _fold_reference()
+    folds = b.special_points("cycle-fold")
+    located = [s for s in folds if "did not converge" not in s.message]
+    assert len(located) == 1, (b, [s.message for s in folds])
+    f = located[0]
+    assert abs(f.value - A_f) < 1e-8, (f.value, A_f)
+    assert abs(float(b.orbit(f.index)[0][2][1, -1]) - u_f) < 1e-6
+    g = b.special_points("grazing")
+    assert g and f.index < g[0].index and abs(g[0].value - 0.1) < 1e-10, b.stop_reason
+    A = b.values("A")
+    # between the fold and the grazing the branch comes back up (the unstable side), and
+    # before the fold it has stable orbits below 0.1
+    assert np.all(np.diff(A[f.index:g[0].index + 1]) >= -1e-12)
+    assert any(A_f < A[i] < 0.1 and b.stable[i] for i in range(f.index))
+    for i in range(len(b)):
+        assert max_x1(b, i) <= BASE["d"] + 1e-9
+        assert float(b.orbit(i)[0][2][1, -1]) >= -1e-12      # impact velocity: never virtual
+
+
+def test_one_impact_branch_stops_at_its_bound_before_the_fold(model):
+    from scipy.optimize import brentq
+    Au, psi_f, _, _ = _fold_reference()
+    b = continuation.branch(model, "one-impact", "A", start=1.0, stop=0.1001)
+    assert b.stop_reason == "A reached its bound 0.1001", b.stop_reason
+    assert abs(b.values("A")[-1] - 0.1001) < 1e-12
+    # the real orbit at A = 0.1001: on the stable side of the fold (u about 0.01276)
+    step = 1e-3 if Au(psi_f + 1e-3)[1] > Au(psi_f)[1] else -1e-3
+    far = psi_f
+    while Au(far)[0] < 0.1001:
+        far += step
+    psi = brentq(lambda s: Au(s)[0] - 0.1001, psi_f, far, xtol=1e-15)
+    u = Au(psi)[1]
+    assert abs(u - 0.01276) < 1e-4
+    assert abs(float(b.orbit(len(b) - 1)[0][2][1, -1]) - u) < 1e-8
+    assert b.stable[-1]
