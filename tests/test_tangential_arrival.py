@@ -51,8 +51,11 @@ def test_grazing_curve_has_no_multiplier_points(grazing, param, bounds):
 def test_branch_to_the_grazing_reports_no_period_doubling():
     m = impact.model()
     b = continuation.branch(m, "one-impact", "A", 1.0, 0.02)
-    assert [s.label for s in b.special] == ["grazing"], b.special
-    assert b.labels[-1] == "grazing" and not SMOOTH & set(b.labels)
+    # the fold of cycles just before the grazing (tests/test_model_impact.py checks it
+    # against the closed form), then the grazing: no multiplier point at the grazing
+    assert [s.label for s in b.special] == ["cycle-fold", "grazing"], b.special
+    assert abs(b.special[0].value - 0.09997075362831) < 1e-10
+    assert b.labels[-1] == "grazing" and SMOOTH & set(b.labels) == {"cycle-fold"}
     assert abs(b.values("A")[-1] - 0.1) < 1e-10
     # the multipliers: known up to the grazing, where they are NaN
     mu = b.multipliers
@@ -61,7 +64,8 @@ def test_branch_to_the_grazing_reports_no_period_doubling():
     # the non-trivial pair is complex with |mu|^2 = e^2 exp(-c T) = det of the flight's
     # linear part times the restitution's, up to the last point before the grazing
     T = b.summary("period")[:-1]
-    assert np.allclose(np.abs(mu[:-1, 1]) ** 2, 0.64 * np.exp(-0.1 * T), rtol=1e-8)
+    # (the product of the non-trivial pair: complex away from the fold, real near it)
+    assert np.allclose(np.abs(mu[:-1, 1] * mu[:-1, 2]), 0.64 * np.exp(-0.1 * T), rtol=1e-8)
     # the detectors stay on the cycle: a period doubling elsewhere is still found
     # (tests/test_switching_impact.py); and the threshold is about 1 / sqrt(eps)
     assert 1e-10 < TANGENTIAL < 1e-6
