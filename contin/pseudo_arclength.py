@@ -296,6 +296,21 @@ def _locate_monitor(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray,
     return zl, itl, Ml, Xl
 
 
+def _locate_kept(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, ds: float, k: int,
+                 z0: np.ndarray, Ma: float, Mb: float, opts: ContinuationOptions,
+                 located: dict) -> tuple:
+    """Monitor ``k``'s zero in the step from ``y`` to ``z`` (:func:`_locate_monitor`), checked
+    to lie within the step, with the Jacobian, monitors and extra outputs at the point
+    itself; kept in ``located`` as ``(z, iterations, M, X)``.  Returns ``(z, iterations,
+    J, M, X)``; raises ConvergenceError."""
+    zl, itl, _, _ = _locate_monitor(system, y, z, t, k, z0, Ma, Mb, opts)
+    if not _within_step(system, y, t, ds, z0, zl, opts.locate_tol):
+        raise ConvergenceError("located outside the step")
+    _, J, Ml, _, Xl = system.evaluate(zl)
+    located[k] = (zl, itl, Ml, Xl)
+    return zl, itl, J, Ml, Xl
+
+
 def _within_step(system: System, y: np.ndarray, t: np.ndarray, ds: float, z0: np.ndarray,
                  zl: np.ndarray, tol: float) -> bool:
     """Whether a point located from ``z0`` lies within the step from ``y`` it was found in
@@ -341,12 +356,7 @@ def _coincident(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, ds:
             if km not in located:
                 z0 = y + frac * (z - y)
                 try:
-                    zl, itl, _, _ = _locate_monitor(system, y, z, t, km, z0, Ma[km], Mb[km], opts)
-                    if not _within_step(system, y, t, ds, z0, zl, opts.locate_tol):
-                        raise ConvergenceError("located outside the step")
-                    # the monitors and watches at the located point itself
-                    _, _, Ml, _, Xl = system.evaluate(zl)
-                    located[km] = (zl, itl, Ml, Xl)
+                    _locate_kept(system, y, z, t, ds, km, z0, Ma[km], Mb[km], opts, located)
                 except ConvergenceError:
                     located[km] = (z0, -1, None, None)
             zl, itl, Ml, Xl = located[km]
@@ -424,11 +434,8 @@ def _turned_before_end(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarr
                     raise ConvergenceError("not located")
                 J = system.evaluate(zl)[1]
             else:
-                zl, itl, _, _ = _locate_monitor(system, y, z, t, k, z0, Ma[k], Mb[k], opts)
-                if not _within_step(system, y, t, ds, z0, zl, opts.locate_tol):
-                    raise ConvergenceError("located outside the step")
-                _, J, Ml, _, Xl = system.evaluate(zl)
-                located[k] = (zl, itl, Ml, Xl)
+                zl, itl, J, Ml, Xl = _locate_kept(system, y, z, t, ds, k, z0, Ma[k], Mb[k], opts,
+                                                  located)
         else:
             zl, _, _ = _touching(system, k, z0, Xz, X, opts)
             if not _within_step(system, y, t, ds, z0, zl, opts.locate_tol):

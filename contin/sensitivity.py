@@ -233,6 +233,14 @@ def composed_flow(step: ca.Function, steps: int, weights: list[float] | None,
     x1, err, S1 = block.map(blocks)(x, hw[0], p, Sp, hw[1] * eh, dp)
     S1 = S1[:, :d]
     one = ca.Function(f"{name}_step", [x, S, hw, p], [x1[:, 0], S1, err[:, 0], S1.T])
+    return _over_steps(one, n, m, steps, weights, free, name)
+
+
+def _over_steps(one: ca.Function, n: int, m: int, steps: int, weights: list[float] | None,
+                free: tuple[int, ...], name: str) -> ca.Function:
+    """The composed flow ``(x0, h, q, P) -> (X, E, S)`` from one step's
+    ``(x, S, [h_k, w_k], p) -> (x1, S1, err, S1^T)``: a ``mapaccum`` over the steps."""
+    nf = len(free)
     acc = one.mapaccum(f"{name}_steps", steps, [0, 1], [0, 1])
     a, b, q, P = ca.MX.sym("x0", n), ca.MX.sym("h"), ca.MX.sym("q", nf), ca.MX.sym("p", m)
     slot = {i: j for j, i in enumerate(free)}
@@ -265,12 +273,4 @@ def _composed_tangent(field, sequence, n: int, m: int, steps: int,
     S1x = block_x.map(blocks)(D, hw[0], Sx)
     S1 = ca.horzcat(S1x[:, :n] if pad else S1x, block_hq(D, hw[0], S[:, n:], hw[1] * eh, dq))
     one = ca.Function(f"{name}_step", [x, S, hw, p], [x1, S1, err, S1.T])
-    acc = one.mapaccum(f"{name}_steps", steps, [0, 1], [0, 1])
-    a, b, q, P = ca.MX.sym("x0", n), ca.MX.sym("h"), ca.MX.sym("q", nf), ca.MX.sym("p", m)
-    slot = {i: j for j, i in enumerate(free)}
-    pe = ca.vertcat(*[q[slot[i]] if i in slot else P[i] for i in range(m)])
-    w = ca.DM.ones(1, steps) if weights is None else ca.DM(weights).T
-    HW = ca.vertcat(b * w, w)
-    S0 = ca.horzcat(ca.MX.eye(n), ca.MX.zeros(n, 1 + nf))      # d x0 / d(x0, h, q)
-    X, _, E, ST = acc(a, S0, HW, ca.repmat(pe, 1, steps))
-    return ca.Function(name, [a, b, q, P], [X, E, ST.T])
+    return _over_steps(one, n, m, steps, weights, free, name)
