@@ -339,9 +339,10 @@ def _coincident(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, ds:
     there is the vanishing arrival rate, so the row of ``s(tau)`` in the touching system's
     Jacobian is a combination of the rows of ``G``: singular, a double zero, which Newton's
     method reaches only linearly and only to about the square root of the rounding error
-    (1e-8 off, on the virtual side), or not at all.  So a watch is first checked at the zero of each terminal monitor of the step (located
-    as usual, to ``locate_tol``, and kept in ``located``: ``(z, iterations, M, X)``, with
-    iterations -1 where it did not converge): where the watch is not negative there, its
+    (1e-8 off, on the virtual side), or not at all.  So a watch is first checked at the zero
+    of each terminal monitor of the step (located as usual, to ``locate_tol``, and kept in
+    ``located``: ``(z, iterations, M, X)``, with iterations -1 where it did not converge):
+    where the watch is not negative there, its
     touching is not before that point, which is the event (the monitor's; the watch is
     dropped).  A touching inside the segment before the monitor's zero leaves the watch
     negative there and is located as before."""
@@ -681,14 +682,15 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         watch.append(Wz)
         watch_prev = wz
         X = Xz
+        # the curvature over the step just taken (its own ds, before the step control
+        # changes it): the fused step computed it; Python's iterations (state != 1) did not
+        bend = system.last_bend if state == 1 else curvature(t, t_new, ds)
         if it <= 2:
             ds = min(opts.max_step, ds * growth)
         elif it <= 3:
             ds = min(opts.max_step, ds * 1.5)
         elif it >= 5:
             ds = max(opts.min_step, ds * 0.6)
-        # the fused step computed it; Python's iterations (state != 1) did not
-        bend = system.last_bend if state == 1 else curvature(t, t_new, ds)
         y, t = z, t_new
 
 

@@ -96,6 +96,8 @@ class System:
         self._n_active = len(self.active)
         self._stepper: _Buffered | None = None
         self._no_bend = np.zeros(self.dim)
+        #: the curvature over the last fused step (set by :meth:`step`)
+        self.last_bend = self._no_bend
         self._free_params = [self.model.parameters[n] for n in self.free]
         self._values = self.model.pdict(self.p)
 
@@ -145,7 +147,8 @@ class System:
         """One pseudo-arclength step from the point ``y`` with unit tangent ``t`` (scaled
         unknowns) and step ``ds``, in one call of one CasADi function: the prediction
         ``y + (ds t + ds^2 bend / 2) s`` (``bend``: the branch's curvature vector, scaled and
-        normal to ``t``, or zero: :func:`pseudo_arclength.predicted`); up to ``CORRECTOR_ITERATIONS`` Newton iterations on
+        normal to ``t``, or zero: :func:`pseudo_arclength.predicted`); up to
+        ``CORRECTOR_ITERATIONS`` Newton iterations on
         ``[G(z); t.(z - y_pred)/s] = 0`` (no more than ``max_iter``), each after the first
         only where the test of
         :func:`pseudo_arclength._iterate` (the scaled update, or Deuflhard's estimate of
@@ -176,8 +179,8 @@ class System:
         d, m = self.dim, self._n_active
         o = 6 + 2 * d
         state = 1 if head[0] > 0 else (0 if head[0] == 0 else -1)
-        #: the branch's curvature over this step (pseudo_arclength.curvature, computed in
-        #: the step function): the next step's bend
+        # the branch's curvature over this step (pseudo_arclength.curvature, computed in
+        # the step function): the next step's bend
         self.last_bend = out[len(out) - d:]
         return (out[6:6 + d], it, out[6 + d:o], head[3], head[4], out[o:o + m],
                 out[o + m:len(out) - d], state, head[5], head[2])
