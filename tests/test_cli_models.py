@@ -359,3 +359,17 @@ def test_fold_json_is_strict_json_for_a_fixed_point(capsys, tmp_path):
     assert code == 0, err
     d = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
     assert d["period"] is None and abs(d["value"] - 1.0) < 1e-10
+
+
+def test_python_m_contin_runs_the_command_line(capsys):
+    """``python -m contin`` is the same command line as the ``contin`` script (it failed with
+    "No module named contin.__main__")."""
+    import sys
+    p = subprocess.run([sys.executable, "-m", "contin", "fold", "drillstring", "--param", "Omega2",
+                        "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    code, out, _ = run(capsys, "fold", "drillstring", "--param", "Omega2", "--json")
+    assert code == 0 and json.loads(p.stdout) == json.loads(out)
+    bad = subprocess.run([sys.executable, "-m", "contin", "fold", "drillstring", "--param", "nosuch"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
