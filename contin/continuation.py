@@ -30,7 +30,8 @@ from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
 from .problems.base import CHUNK, _Batched
-from .problems.segments import doubling_error, lower_bound_sx, segment_profile, step_decay_rates
+from .problems.segments import (doubling_error, lower_bound_sx, node_doubling_error, numeric_nodes,
+                                segment_profile, step_decay_rates)
 from .summary import hermite_extrema
 from .system import System
 
@@ -180,7 +181,8 @@ def _beyond_stability(prob: Problem, i: int, pl: SegmentPlan, z: float, u: np.nd
     return stiff
 
 
-def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Problem | None:
+def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray,
+            along: bool = False) -> Problem | None:
     """A problem whose segment plans meet the integration tolerance at ``(u, p)``
     (``X``: the kernel's extra outputs there), or None if ``prob`` already does.
 
@@ -190,6 +192,12 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
     the semi-implicit scheme, unless the explicit steps that would be stable cost less
     (:func:`_beyond_stability`).  Raises NoSolution where a segment would need more than
     ``IntegrationOptions.max_steps``.
+
+    The plan the estimate asks for is then replaced by the coarsest one whose global error,
+    measured by step doubling, meets the target (:func:`_coarsest`), and the new problem's
+    estimates are calibrated against that error (:func:`_calibrated`).  ``along``: a re-plan
+    along a branch (the trace goes on from ``(u, p)``), where a segment's plan grows by half
+    at least, so that the error's growth along the branch asks for fewer re-plans.
     """
     opts = prob.opts
     err = np.array(prob.errors(X), float)
@@ -204,6 +212,7 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
         return None
     z = prob.stiffness(u, p)
     plans = list(prob.plan)
+    checked: dict = {}          # node-doubling errors measured here, by (segment, plan)
     for i, e in enumerate(err):
         if e <= opts.tolerance:
             continue
@@ -246,6 +255,14 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
             new = merged(new, pl)
             if new.steps <= pl.steps:
                 new = pl.refined(2)
+        if es is not None and pl.scheme == EXPLICIT:
+            # a segment re-planned along a branch grows by half at least (a re-plan costs a
+            # new problem and a restart)
+            least = int(math.ceil(1.5 * pl.steps)) if along else opts.steps
+            if new.steps < least:
+                new = _grown(pl, new, least, es * (e / np.sum(es)) if np.sum(es) > 0 else None,
+                             order, opts.tolerance / 8)
+            new = _coarsest(prob, i, new, least, float(np.max(decay)), order, u, p, checked)
         steps = new.steps
         if steps > opts.max_steps:
             if pl.scheme == EXPLICIT:
@@ -258,14 +275,122 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray) -> Probl
                 f"or the tolerance (or, for a steep layer that moves through the segment as the "
                 f"parameters change, end a segment at it: a section in the cycle's signature)")
         plans[i] = new
-    return problem(prob.model, prob.obj_name, opts, tuple(plans))
+    return _calibrated(problem(prob.model, prob.obj_name, opts, tuple(plans)), u, p, prob, checked)
 
 
-#: A segment gets a non-uniform mesh only if equal steps would need this many times more
-#: steps: a mesh equidistributes the *local* error estimate, which can let the global error
-#: grow on long slow arcs near a saddle (where local errors are small but amplified);
-#: where the error is spread out, equal steps are the safer choice.
+#: A segment gets a non-uniform mesh unchecked only if equal steps would need this many
+#: times more steps: a mesh equidistributes the *local* error estimate, which can let the
+#: global error grow on long slow arcs near a saddle (where local errors are small but
+#: amplified); where the error is spread out, equal steps are the safer choice.  A mesh
+#: The planner's coarser trials (:func:`_coarsest`) are checked by the global error itself.
 MESH_GAIN = 2.0
+#: A verified trial replaces the estimate's plan only where it saves at least this factor.
+VERIFIED_GAIN = 1.15
+
+
+def _grown(pl: SegmentPlan, new: SegmentPlan, least: int, es: np.ndarray | None, order: int,
+           target: float) -> SegmentPlan:
+    """A plan of ``new``'s kind with at least ``least`` steps: a mesh equidistributed from
+    ``pl``'s step errors ``es`` for a smaller target (halved until it has them), else
+    ``least`` equal steps, or ``pl`` refined where neither reaches it."""
+    if new.mesh is not None and es is not None and np.all(np.isfinite(es)):
+        for k in range(1, 24):
+            mp = merged(equidistributed(pl, es, order, target / 2.0 ** k), pl)
+            if mp.steps >= least:
+                return mp
+    if new.mesh is None:
+        return SegmentPlan(least, new.scheme)
+    return pl.refined(2)
+
+
+def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int, decay: float, order: int,
+              u: np.ndarray, p: np.ndarray, checked: dict) -> SegmentPlan:
+    """The coarsest *verified* plan for explicit segment ``i`` at ``(u, p)`` with at least
+    ``least`` steps, or ``plan`` (the one the error estimate asks for) where none is.
+
+    The tableau's estimate sums the steps' local error estimates of the lower-order
+    solution: it overestimates the segment's error, by 5 to 20 times on the lumped
+    drill-string, and the planner's growth (at most 8 times a step) overshoots.  Trials, in
+    families: equal steps, 40 to 90 % of ``plan``'s; meshes equidistributed for targets of
+    1 to 16 times the planner's (``tolerance / 8``) from the step errors of half as many
+    equal steps, and of ``plan`` itself where it is a mesh.  A trial is verified where it
+    has at least :data:`VERIFIED_GAIN` fewer steps than ``plan``, its longest step stays
+    within the explicit rule's stability (``decay``: the fastest decay rate along the
+    segment) and its global error, measured by step doubling at every node
+    (:func:`node_doubling_error`; kept in ``checked`` by ``(segment, plan)``), is below the
+    planner's target.  Each family is searched by bisection in its number of steps (the
+    error grows as steps are removed); only a checked trial is taken."""
+    opts = prob.opts
+    n = len(prob.model.state_names)
+    j = prob.segment_time_index[i]
+    x0, T, mode = u[j - n: j], float(u[j]), prob.segment_modes[i]
+    target = opts.tolerance / 8
+    S = plan.steps
+    families = [{SegmentPlan(max(opts.steps, int(math.ceil(S * r)))) for r in (0.4, 0.5, 0.6, 0.7, 0.8, 0.9)}]
+    bases = [SegmentPlan(max(opts.steps, int(math.ceil(S / 2))))] + ([plan] if plan.mesh is not None else [])
+    for base in bases:
+        es = numeric_nodes(prob._built, mode, opts, base, x0, T, p)[2]
+        if np.all(np.isfinite(es)) and np.sum(es) > 0:
+            families.append({equidistributed(base, es, order, target * 2.0 ** k) for k in range(5)})
+
+    def fits(t: SegmentPlan) -> bool:
+        return (VERIFIED_GAIN * t.steps <= S and max(least, opts.steps) <= t.steps <= opts.max_steps
+                and T * t.largest * decay <= opts.resolution)
+
+    def verified(t: SegmentPlan) -> bool:
+        if (i, t) not in checked:
+            checked[(i, t)] = node_doubling_error(prob._built, mode, opts, t, x0, T, p)
+        return checked[(i, t)] <= target
+
+    best = plan
+    for family in families:
+        trials = sorted((t for t in family if fits(t)), key=lambda t: (t.steps, str(t)))
+        lo, hi = 0, len(trials)
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if (trials[mid].steps, str(trials[mid])) >= (best.steps, str(best)):
+                hi = mid            # no coarser than the best found: not checked
+            elif verified(trials[mid]):
+                best, hi = trials[mid], mid
+            else:
+                lo = mid + 1
+    return best
+
+
+#: the smallest step-doubling error a calibration counts (relative to 1 + |x|: rounding)
+ROUNDING_FLOOR = 16 * np.finfo(float).eps
+
+
+def _calibrated(prob: Problem, u: np.ndarray, p: np.ndarray, old: Problem | None = None,
+                checked: dict | None = None) -> Problem:
+    """``prob`` with the :attr:`Problem.calibration` of its explicit segments' error
+    estimates at ``(u, p)``: the global error measured by step doubling at every node
+    (:func:`node_doubling_error`) over the tableau's estimate, at most 1.  A segment with
+    the default plan keeps 1 (its estimate meets the tolerance as it is); one whose plan
+    is ``old``'s keeps ``old``'s factor; ``checked`` holds errors already measured, by
+    ``(segment, plan)``."""
+    opts = prob.opts
+    n = len(prob.model.state_names)
+    default = SegmentPlan(opts.steps)
+    factors = []
+    for i, pl in enumerate(prob.plan):
+        if pl.scheme != EXPLICIT or pl == default:
+            factors.append(1.0)
+            continue
+        if old is not None and i < len(old.plan) and old.plan[i] == pl:
+            factors.append(old.calibration[i] if old.calibration is not None else 1.0)
+            continue
+        j = prob.segment_time_index[i]
+        x0, T, mode = u[j - n: j], float(u[j]), prob.segment_modes[i]
+        tab = float(np.sum(numeric_nodes(prob._built, mode, opts, pl, x0, T, p)[2]))
+        d = (checked or {}).get((i, pl))
+        if d is None:
+            d = node_doubling_error(prob._built, mode, opts, pl, x0, T, p)
+        factors.append(min(1.0, max(d, ROUNDING_FLOOR) / tab) if tab > 0 and math.isfinite(d) else 1.0)
+    if all(k == 1.0 for k in factors):
+        return prob if prob.calibration is None else prob.calibrated(factors)
+    return prob.calibrated(factors)
+
 
 #: Most successive refinements of the integration at one point.
 REFINEMENTS = 8
@@ -350,13 +475,21 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
         z = tr.refine_at
         _, _, _, _, X = system.evaluate(z)
         try:
-            finer = planned(system.problem, z[: system.n_u], system.params(z), X)
+            finer = planned(system.problem, z[: system.n_u], system.params(z), X, along=True)
         except NoSolution as e:
             tr.stop_reason = str(e)
             break
         # at least as fine as the plan so far (a mesh moved with the solution keeps its old
         # short steps): every point traced stays a solution under the final plan
-        finer = _merged(system.problem, finer) if finer is not None else system.problem
+        if finer is not None:
+            merged_ = _merged(system.problem, finer)
+            if merged_ is not finer:
+                # the merged plans' calibration at this point (the re-planned segments'
+                # factors were measured here, the others' are kept)
+                merged_ = _calibrated(merged_, z[: system.n_u], system.params(z), finer)
+            finer = merged_
+        else:
+            finer = system.problem
         # the last accepted point re-solved with the new plan; where Newton's method cannot
         # meet its tolerance there (a badly conditioned point: a long arc near a saddle),
         # an earlier point, the trace going on from it
@@ -383,13 +516,17 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
             tr.stop_reason = f"maximum number of points ({opts.max_points}) reached"
             tr.stop_kind = "max_points"
             break
-        rest = pal.trace(new, y1, direction, limits, dataclasses.replace(opts, max_points=left),
+        # the step length that reached the re-planned point goes on (no new ramp from
+        # ContinuationOptions.step), unless the trace went back to an earlier point
+        ramp = {} if back or tr.step is None else {"step": min(opts.max_step, max(opts.min_step, tr.step))}
+        rest = pal.trace(new, y1, direction, limits, dataclasses.replace(opts, max_points=left, **ramp),
                          along=tr.tangent, end_points=end_points)
         n = len(tr.Y) - 1            # rest starts at the last accepted point, re-solved
         events = [e for e in tr.events if e.index < n] + \
                  [dataclasses.replace(e, index=e.index + n) for e in rest.events]
         tr = pal.Trace(tr.Y[:n] + rest.Y, tr.newton_iterations[:n] + rest.newton_iterations,
-                       events, rest.stop_reason, rest.tangent, rest.stop_kind, rest.refine_at)
+                       events, rest.stop_reason, rest.tangent, rest.stop_kind, rest.refine_at,
+                       rest.step)
         coarse = max(coarse, n)
         system = new
     if coarse:
@@ -480,7 +617,7 @@ def _dense_watch_function(prob: Problem) -> dict:
     """The problem's dense watch values ``H`` (a pruned twin of its point data) and a lower
     bound of each watch's interior minimum from them (:func:`lower_bound_sx`), as one
     function (compiled like the point data), with its mapped twins by size."""
-    fns = prob.__dict__.get("_dense_watch")
+    fns = prob._dense_watch
     if fns is None:
         def build() -> ca.Function:
             pd = prob.pointdata

@@ -63,6 +63,7 @@ class Trace:
     tangent: np.ndarray | None = None   # scaled unit tangent at the last regular point
     stop_kind: str = ""
     refine_at: np.ndarray | None = None  # accuracy stop: the point whose error estimate was too large
+    step: float | None = None           # accuracy stop: the step length that led to refine_at
 
 
 def newton(system: System, z: np.ndarray, border: Border, tol: float, max_iter: int,
@@ -487,6 +488,8 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     prob = system.problem
     tol_err = prob.opts.tolerance
     n_seg = prob.n_errors
+    # the planner's calibration of the segments' error estimates (Problem.errors)
+    calib = None if prob.calibration is None else np.asarray(prob.calibration, float)[:n_seg]
     M, X, t = _start(system, y0)
     if along is not None:
         t = t if t @ along >= 0 else -t
@@ -542,12 +545,12 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
                 return done("corrector", f"corrector failed at {where(system, y)}")
             ds = max(opts.min_step, ds / 2)
             continue
-        err = Xz[:n_seg]
+        err = Xz[:n_seg] if calib is None else Xz[:n_seg] * calib
         if n_seg and not err.max() <= tol_err:
             i = int(np.argmax(np.where(np.isfinite(err), err, np.inf)))
             return done("accuracy", f"integration error estimate {err[i]:.3g} of segment "
                         f"{prob.segment_labels[i]} above the tolerance {tol_err:g} at "
-                        f"{where(system, z)}", refine_at=z)
+                        f"{where(system, z)}", refine_at=z, step=ds)
         Wz = watch_values(system, Xz)
         # special points between y and z, in order along the step (compared as Python
         # floats: the same numbers, without numpy's per-scalar cost)

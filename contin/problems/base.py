@@ -16,7 +16,7 @@ data that is evaluated once per accepted point, in batch.
 from __future__ import annotations
 
 import dataclasses
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import casadi as ca
 import numpy as np
@@ -125,13 +125,38 @@ def _rows(F: ca.SX, M: ca.SX, pinned: tuple[int, ...],
     return G, (ca.vertcat(*[M[k] for k in active]) if active else ca.SX(0, 1))
 
 
+class _Shared:
+    """A lazily built attribute of a problem kept in its ``_lazy`` dict, which its clones
+    (another instance of an identical model, a calibration: :meth:`Problem.calibrated`)
+    share, so that what one builds the others use."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        return obj.__dict__["_lazy"].get(self.name)
+
+    def __set__(self, obj, value) -> None:
+        obj.__dict__["_lazy"][self.name] = value
+
+
 class Problem:
     """Base class: see the module docstring for the contract."""
 
     kind: str = "problem"
+    # built when first used, shared by clones
+    _twin = _Shared()
+    _pointdata = _Shared()
+    _stiffness = _Shared()
+    _kinks = _Shared()
+    _point_fn = _Shared()
+    _dense_watch = _Shared()
 
     def __init__(self, model: HybridModel, obj_name: str, opts: IntegrationOptions,
                  plan: tuple[SegmentPlan, ...] | None = None) -> None:
+        self._lazy: dict[str, object] = {}      # the _Shared attributes (clones share it)
         self.model = model
         self._built = model          # whose symbols the expressions use (a clone shares them)
         self.obj_name = obj_name
@@ -404,9 +429,28 @@ class Problem:
                 ",".join(map(str, self.plan)))
 
     # -- watches and accuracy ------------------------------------------------------
+    #: per segment, the factor its error estimate (the extrapolation tableau's, in the
+    #: kernel's extra outputs) is multiplied by before it is compared with the tolerance:
+    #: the ratio of the segment's global error, measured by step doubling at every node
+    #: where the planner chose its plan, to that estimate there (at most 1; None: all 1;
+    #: ``contin.continuation._calibrated``)
+    calibration: tuple[float, ...] | None = None
+
     def errors(self, extra: np.ndarray) -> np.ndarray:
-        """Integration error estimate of each segment, from a kernel's extra outputs."""
-        return extra[: len(self.segment_modes)] if len(extra) else np.zeros(0)
+        """Integration error of each segment, from a kernel's extra outputs: the tableau's
+        estimate times :attr:`calibration`."""
+        e = extra[: len(self.segment_modes)] if len(extra) else np.zeros(0)
+        if self.calibration is not None and len(e):
+            e = e * np.asarray(self.calibration, float)
+        return e
+
+    def calibrated(self, factors: Sequence[float]) -> "Problem":
+        """This problem with :attr:`calibration` ``factors`` (a clone sharing its built
+        functions, kernels and fused steps: the factors enter no expression)."""
+        clone = object.__new__(type(self))
+        clone.__dict__.update(self.__dict__)
+        clone.calibration = tuple(float(k) for k in factors)
+        return clone
 
     def watch_minima(self, extra: np.ndarray, dense: bool = False,
                      exact: bool = False) -> tuple[np.ndarray, np.ndarray]:

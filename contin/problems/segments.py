@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import NoSolution
-from ..flow import IntegrationOptions, SegmentPlan, segment_flow, step_errors
+from ..flow import IntegrationOptions, SegmentPlan, _step_function, segment_flow, step_errors
 from ..model import HybridModel
 from ..summary import hermite_critical
 
@@ -306,6 +306,67 @@ def doubling_error(model: HybridModel, mode: str, opts: IntegrationOptions, plan
     a = np.array(end_function(model, mode, opts, plan)(x0, T, p)).ravel()
     b = np.array(end_function(model, mode, opts, plan.refined(2))(x0, T, p)).ravel()
     return float(np.max(np.abs(a - b)) / (1.0 + np.max(np.abs(b))))
+
+
+_STEPS: dict[tuple, ca.Function] = {}
+
+
+def _tangent_step(model: HybridModel, mode: str, opts: IntegrationOptions, scheme: str) -> ca.Function:
+    """``(x, dx, h, p) -> (x1, dx1, err)``: one step of ``scheme`` with its forward
+    derivative in the direction ``dx`` (cached)."""
+    key = (model.fingerprint(), mode, opts.key(), scheme)
+    if key not in _STEPS:
+        n, m = len(model.state_names), model.psym.shape[0]
+        seq = opts.stiff_sequence if scheme != "explicit" else opts.sequence
+        f = model.vector_field(mode)
+        step = _step_function(lambda x, q: f(x, q), n, m, seq, scheme)
+        x, dx, h, p = ca.SX.sym("x", n), ca.SX.sym("dx", n), ca.SX.sym("h"), ca.SX.sym("p", m)
+        x1, err = step(x, h, p)
+        _STEPS[key] = ca.Function("tangent_step", [x, dx, h, p], [x1, ca.jtimes(x1, x, dx), err])
+    return _STEPS[key]
+
+
+def _seed(n: int) -> np.ndarray:
+    """A fixed direction with every component (the same on every machine)."""
+    v = np.cos(1.0 + 2.399963 * np.arange(n))        # golden-angle phases: no component 0
+    return v / np.linalg.norm(v)
+
+
+def numeric_nodes(model: HybridModel, mode: str, opts: IntegrationOptions, plan: SegmentPlan,
+                  x0: np.ndarray, T: float, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(X, D, e)``: the states at the ``steps + 1`` nodes of one segment integrated as
+    ``plan`` says (n x (steps + 1)), the flow's derivative there in a fixed direction of
+    the start state (:func:`_seed`; n x (steps + 1)) and each step's error estimate
+    (``steps``), evaluated numerically: one step accumulated over the steps
+    (``mapaccum``), nothing built per plan (the planner's trials of other plans)."""
+    h = float(T) * np.diff(np.asarray(plan.fractions, float))
+    d0 = _seed(len(x0))
+    xs, ds, es = _tangent_step(model, mode, opts, plan.scheme).mapaccum("nodes", plan.steps, 2)(
+        x0, d0, h.reshape(1, -1), p)
+    col = lambda v: np.reshape(v, (-1, 1))
+    return (np.hstack([col(x0), np.array(xs)]), np.hstack([col(d0), np.array(ds)]),
+            np.array(es).ravel())
+
+
+def node_doubling_error(model: HybridModel, mode: str, opts: IntegrationOptions,
+                        plan: SegmentPlan, x0: np.ndarray, T: float, p: np.ndarray) -> float:
+    """The global error of one segment integrated as ``plan`` says, measured by step
+    doubling at every node ``t_j``: the largest of ``|x_N(t_j) - x_2N(t_j)|_inf / (1 +
+    |x_2N(t_j)|_inf)`` and the same of the flow's derivative in a fixed direction
+    (:func:`numeric_nodes`).  Every node, not only the end: a transient at the segment's
+    start that decays leaves an accurate end state behind inaccurate interior states, which
+    the watches and the touching of surfaces read.  The derivative: a step beyond the
+    explicit rule's stability for a fast mode that the orbit hardly excites leaves the
+    states accurate but amplifies that mode in the Jacobians (the multipliers, Newton's
+    method).  The planner's check of the plans its error model proposes
+    (:func:`contin.continuation.planned`)."""
+    a, da, _ = numeric_nodes(model, mode, opts, plan, x0, T, p)
+    b, db, _ = numeric_nodes(model, mode, opts, plan.refined(2), x0, T, p)
+    b, db = b[:, ::2], db[:, ::2]
+    if not all(np.all(np.isfinite(v)) for v in (a, b, da, db)):
+        return math.inf
+    rel = lambda u, v: float(np.max(np.max(np.abs(u - v), axis=0) / (1.0 + np.max(np.abs(v), axis=0))))
+    return max(rel(a, b), rel(da[:, -1:], db[:, -1:]))
 
 
 def touching(model: HybridModel, seg_mode: str, expr: ca.SX, x0: ca.SX, tau: ca.SX, p: ca.SX,
