@@ -10,8 +10,8 @@ Declare a model (:class:`HybridModel`), then follow its objects with
 """
 import importlib
 
-from .errors import (ContinError, ConvergenceError, FileFormatError, ModelError, NoSolution,
-                     OptionError, ParameterError)
+from .errors import (ContinError, ConvergenceError, DegeneratePoint, FileFormatError, ModelError,
+                     NoSolution, OptionError, ParameterError)
 
 __version__ = "0.1.0"
 
@@ -39,7 +39,7 @@ def __dir__():
 
 __all__ = [
     "Branch", "SpecialPoint", "load_branches", "save_branches",
-    "ContinError", "ConvergenceError", "FileFormatError", "ModelError", "NoSolution",
-    "OptionError", "ParameterError", "IntegrationOptions", "ContinuationOptions",
+    "ContinError", "ConvergenceError", "DegeneratePoint", "FileFormatError", "ModelError",
+    "NoSolution", "OptionError", "ParameterError", "IntegrationOptions", "ContinuationOptions",
     "CycleObject", "FixedPointObject", "GrazingObject", "HybridModel", "Parameter",
 ]

@@ -23,7 +23,8 @@ import numpy as np
 from . import compiled
 from . import pseudo_arclength as pal
 from .branch import Branch, SpecialPoint
-from .errors import ConvergenceError, ModelError, NoSolution, OptionError, ParameterError
+from .errors import (ConvergenceError, DegeneratePoint, ModelError, NoSolution, OptionError,
+                     ParameterError)
 from .flow import EXPLICIT, STIFF, IntegrationOptions, SegmentPlan, _step_function
 from .mesh import equidistributed, merged
 from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
@@ -315,8 +316,13 @@ def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
     kink = prob.kink_at_start(y0[: system.n_u], system.params(y0))
     if kink:
         raise ModelError(f"{prob.obj_name} at {where}: {kink}")
-    for mon, v in zip(system.monitors, M):
-        if mon.terminal and not v > 0:
+    zero = coincident(system, y0, opts) if pinned else {}
+    durations = [k for k in zero if system.monitors[k].terminal
+                 and system.monitors[k].kind == "existence"]
+    if durations:
+        raise DegeneratePoint(_degenerate(system, durations, where))
+    for k, (mon, v) in enumerate(zip(system.monitors, M)):
+        if mon.terminal and not v > 0 and k not in zero:
             raise NoSolution(f"no {prob.obj_name} at {where}: the solution found is virtual "
                              f"({mon.message})")
     for w, v in zip(prob.watches, pal.watch_values(system, X)):
@@ -324,6 +330,34 @@ def _start(prob: Problem, values: Mapping[str, float], free: Sequence[str],
             raise NoSolution(f"no {prob.obj_name} at {where}: the solution found is virtual "
                              f"({w.message})")
     return system, y0
+
+
+def coincident(system: System, y0: np.ndarray, opts: ContinuationOptions) -> dict[int, float]:
+    """The tracked monitors (indices into ``system.monitors``) that vanish at ``y0`` to
+    rounding (:func:`contin.pseudo_arclength.rounding`, relative to each monitor's gradient),
+    with their values: on a curve (``system.pinned``), those that vanish together with the
+    pinned monitor at its start, a point of codimension two or a degenerate (e.g.
+    symmetric) one.  A terminal monitor among them is on its boundary there, not virtual."""
+    _, _, M, Mj, _ = system.evaluate(y0)
+    level = pal.rounding(system, y0, Mj, opts)
+    return {k: float(v) for k, v in enumerate(M) if abs(v) <= level[k]}
+
+
+def _pinned_names(system: System) -> str:
+    mons = [system.problem.monitors[k] for k in system.pinned]
+    return " and ".join(f"{m.label} ({m.name})" for m in mons)
+
+
+def _degenerate(system: System, ks: Sequence[int], where: str) -> str:
+    """Why a curve is not started where the durations ``ks`` vanish with the pinned monitor."""
+    prob = system.problem
+    names = " and ".join(f"{system.monitors[k].label} ({system.monitors[k].name})" for k in ks)
+    return (f"degenerate point at {where}: {names} {'vanish' if len(ks) > 1 else 'vanishes'} "
+            f"together with the pinned {_pinned_names(system)} (a symmetric or degenerate "
+            f"point: two test functions vanish at once, the solution is on both boundaries, "
+            f"not virtual); the curve of {prob.obj_name} is not continued from it (continue the "
+            f"point located on an object without the vanishing segment, or start where only "
+            f"one of them vanishes)")
 
 
 def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[float, float]],

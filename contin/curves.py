@@ -43,7 +43,7 @@ from . import continuation as cont
 from . import pseudo_arclength as pal
 from .bifurcations import codim2, detectors_for, nontrivial_multipliers
 from .branch import Branch, SpecialPoint
-from .errors import ConvergenceError, NoSolution, OptionError
+from .errors import ConvergenceError, DegeneratePoint, NoSolution, OptionError
 from .options import ContinuationOptions
 from .flow import IntegrationOptions
 from .model import HybridModel
@@ -152,9 +152,13 @@ def _curve(model, point, param, bounds, direction, options, integration) -> Bran
     try:
         system, y0 = cont._start(prob, values, [param, second], options,
                                  pinned=[names.index(monitor)], u0=point.u, spans={param: hi - lo})
+    except DegeneratePoint as e:
+        raise DegeneratePoint(f"curve: the {point.label} at {second}={point.value:.10g} is a "
+                              f"{e}") from None
     except NoSolution as e:
         raise NoSolution(f"curve: could not refine the {point.label} at {second}="
                          f"{point.value:.10g} ({e})") from None
+    zero = cont.coincident(system, y0, options)     # vanishing with the pinned monitor there
     span = (min(lo, base), max(hi, base))
     limits = [span, model.parameters[second].closed_range()]
     dirs = [direction] if direction else [-1, 1]
@@ -187,12 +191,61 @@ def _curve(model, point, param, bounds, direction, options, integration) -> Bran
     if not cont._was_interrupted(tr):
         for phi, label, mon, message in _along(curve_of, finest):
             tr, seed = _insert_zeros(finest, tr, seed, phi, label, mon, message, options)
+    notes = _coincident_notes(finest, system, tr, seed, zero, options)
+    if notes:
+        tr.stop_reason += "".join(f" (note: {n})" for n in notes.values())
     b = cont._make_branch(finest, tr, seed=seed)
+    if notes:
+        b.meta["untracked"] = notes
     b.kind = f"{prob.kind}:{point.label}-curve"
     b.meta.update({"curve_of": curve_of, "monitor": monitor, "located_in": second,
                    "exists_side": point.side, "defining_system": _defining_equation(point, prob)})
     _relabel(b, curve_of, monitor)
     return b
+
+
+def _coincident_notes(system: System, start: System, tr: pal.Trace, seed: int, zero: dict,
+                      options: ContinuationOptions) -> dict[str, str]:
+    """What the curve says of the monitors that vanished together with the pinned one at its
+    start (``zero``: indices into ``start.monitors``, :func:`contin.continuation.coincident`):
+    one that stays zero to rounding (:func:`contin.pseudo_arclength.rounding`) at every point
+    of the curve vanishes identically along it (the symmetric twin of the pinned monitor
+    on a curve of a symmetric orbit), one that does so on a stretch through the start only
+    there; their sign changes there are rounding noise, not special points
+    (:func:`contin.pseudo_arclength._noise`).  A monitor that leaves zero at once crossed
+    it at the start (a codimension-two point) and gets no note.  Returns
+    ``{monitor name: note}``."""
+    if not zero or len(tr.Y) < 2:
+        return {}
+    names = [m.name for m in system.monitors]
+    keys = {start.monitors[k].name: k for k in zero}
+    keys = {name: names.index(name) for name in keys if name in names}
+    if not keys:
+        return {}
+    flat = {name: [] for name in keys}
+    for y in tr.Y:
+        _, _, M, Mj, _ = system.evaluate(y)
+        level = pal.rounding(system, y, Mj, options)
+        for name, k in keys.items():
+            flat[name].append(bool(abs(M[k]) <= level[k]))
+    pinned = cont._pinned_names(system)
+    notes = {}
+    for name, ok in flat.items():
+        mon = system.monitors[keys[name]]
+        if all(ok):
+            notes[name] = (f"{mon.label} ({name}) vanishes together with {pinned} along this "
+                           f"curve (a symmetric or degenerate point): not tracked")
+            continue
+        i, j = seed, seed
+        while i > 0 and ok[i - 1]:
+            i -= 1
+        while j < len(ok) - 1 and ok[j + 1]:
+            j += 1
+        if ok[seed] and j - i >= 2:
+            notes[name] = (f"{mon.label} ({name}) vanishes together with {pinned} from "
+                           f"{pal.where(system, tr.Y[i])} to {pal.where(system, tr.Y[j])} "
+                           f"(a degenerate stretch of the curve): not tracked there")
+    return notes
 
 
 # ---------------------------------------------------------------------- codim 2 along a curve

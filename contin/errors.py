@@ -30,5 +30,10 @@ class NoSolution(ContinError, RuntimeError):
     """The requested object does not exist at the given parameters."""
 
 
+class DegeneratePoint(NoSolution):
+    """A curve's start where another test function vanishes together with the pinned one
+    (a symmetric or degenerate point) in a way the curve cannot be continued from."""
+
+
 class ConvergenceError(ContinError, RuntimeError):
     """Newton's method did not converge."""

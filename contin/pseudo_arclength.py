@@ -15,7 +15,10 @@ where folds are detected and located.  A terminal monitor ends the branch
 at its zero, as does a free parameter reaching its bound.  Watches (values that
 must stay positive inside segments: other surfaces, a mode's conditions) are
 compared the same way; their zero is located with the touching time as one more
-unknown (:func:`touch`).
+unknown (:func:`touch`).  A sign change between values at rounding level (both sides and
+the monitor's rate along the step below :func:`rounding` times the monitor's size: a test
+function that vanishes identically along the branch, e.g. at a symmetric orbit) is no
+special point (:func:`_noise`).
 """
 from __future__ import annotations
 
@@ -270,17 +273,74 @@ def _inside(system: System, z: np.ndarray, bounds: list[tuple[float, float]]) ->
     return None
 
 
-def _start(system: System, y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Monitors, extra outputs and unoriented unit tangent at the start ``y0`` of a trace;
-    the last start of a system is kept, so that two traces from one point (both
-    directions, e.g. :func:`contin.continuation.locate`) evaluate it once."""
+def _start(system: System, y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray]:
+    """Monitors, extra outputs, unoriented unit tangent and the monitors' Jacobian at the
+    start ``y0`` of a trace; the last start of a system is kept,
+    so that two traces from one point (both directions, e.g.
+    :func:`contin.continuation.locate`) evaluate it once."""
     y0 = np.asarray(y0, float)
     key = (y0.tobytes(), system.scale.tobytes())
     memo = system.__dict__.get("_trace_start")
     if memo is None or memo[0] != key:
-        _, J, M, _, X = system.evaluate(y0)
-        memo = system._trace_start = (key, M, X, tangent(J, system.scale, None))
-    return memo[1].copy(), memo[2].copy(), memo[3].copy()
+        _, J, M, Mj, X = system.evaluate(y0)
+        memo = system._trace_start = (key, M, X, tangent(J, system.scale, None), Mj)
+    return memo[1].copy(), memo[2].copy(), memo[3].copy(), memo[4].copy()
+
+
+#: How far a computed point's monitor values may be off, in units of the corrector's
+#: tolerance (relative, scaled unknowns) times the monitor's gradient (:func:`rounding`): a
+#: point is solved to that tolerance (Deuflhard's estimate of the error left), so a monitor
+#: that vanishes identically along a branch takes values of about that size, of either sign
+ROUNDING_FACTOR = 10.0
+#: The least relative inaccuracy assumed of a computed point (the tolerances may be set down
+#: to 1e-15, below what a monitor's evaluation resolves)
+ROUNDING_FLOOR = 1e-13
+
+
+def rounding(system: System, y: np.ndarray, Mj: np.ndarray,
+             opts: ContinuationOptions) -> np.ndarray:
+    """Per monitor, the size of its value that the point ``y`` does not resolve:
+    ``ROUNDING_FACTOR * tol * (1 + |y/s|)`` times the monitor's gradient in scaled unknowns
+    (``Mj`` at ``y``, 1-norm), with ``tol`` the larger of the corrector's and the location's
+    tolerances (at least ``ROUNDING_FLOOR``).  A monitor that vanishes identically along a
+    branch (e.g. the symmetric twin of the pinned monitor on a curve of a symmetric orbit)
+    takes values of this size, of either sign."""
+    s = system.scale
+    tol = max(opts.newton_tol, opts.locate_tol, ROUNDING_FLOOR)
+    size = np.sum(np.abs(Mj * s), axis=1) if Mj.size else np.zeros(len(Mj))
+    return ROUNDING_FACTOR * tol * (1.0 + float(np.max(np.abs(y / s)))) * size
+
+
+def _noise(system: System, z: np.ndarray, t_new: np.ndarray, ds: float, changed: list,
+           stale: float, opts: ContinuationOptions) -> set:
+    """The monitors among ``changed`` (``(k, a, b)``: monitor ``k`` changed sign from ``a``
+    to ``b`` in the step of length ``ds`` that ended at ``z``, tangent ``t_new``) whose sign
+    change is rounding noise: both values, and the monitor's rate along the branch at ``z``
+    times the step, within its rounding level there (:func:`rounding`), plus what the
+    compared values are off by: a step's monitors are evaluated one corrector update before
+    its point (:meth:`contin.system.System.step`), which Deuflhard's convergence test lets be
+    larger than the tolerance; ``b`` is off by its difference from the monitor evaluated at
+    ``z``, ``a`` by up to its gradient times ``stale``, the scaled size of the last update
+    of the point it was taken at.  A crossing changes
+    the monitor by its rate times the step, so a genuine zero passes for noise only where
+    the monitor is nearly constant along the branch over a step of the order of what the
+    points resolve; and the caller keeps the monitor's last value before the noise for the
+    next comparison, so that a zero passed there is still reported (where the monitor
+    leaves rounding level on its other side).  One evaluation at ``z``, only where a sign
+    change is small enough to be in question."""
+    # values above 1e-6 are no rounding noise at the default tolerances unless the
+    # monitor's gradient (times 1 + |y/s|) exceeds about 1e4: such a monitor keeps the
+    # plain rule (and a sign change of ordinary size costs no evaluation)
+    small = [(k, a, b) for k, a, b in changed if max(abs(a), abs(b)) <= 1e-6]
+    if not small:
+        return set()
+    _, _, M, Mj, _ = system.evaluate(z)
+    level = rounding(system, z, Mj, opts)
+    off = np.sum(np.abs(Mj * system.scale), axis=1) * stale
+    rate = np.abs(Mj @ (t_new * system.scale)) * ds
+    return {k for k, a, b in small
+            if max(abs(a), abs(b)) <= level[k] + off[k] + abs(M[k] - b) and rate[k] <= level[k]}
 
 
 def _locate_monitor(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, k: int,
@@ -487,7 +547,8 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     prob = system.problem
     tol_err = prob.opts.tolerance
     n_seg = prob.n_errors
-    M, X, t = _start(system, y0)
+    M, X, t, Mj0 = _start(system, y0)
+    level0 = rounding(system, y0, Mj0, opts)
     if along is not None:
         t = t if t @ along >= 0 else -t
     elif t[k0] * direction < 0 or (t[k0] == 0 and direction < 0):
@@ -496,10 +557,17 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     mons = [M]
     watch = [watch_values(system, X)]
     mon_prev, watch_prev = M.tolist(), watch[0].tolist()     # the last point's, as floats
+    monitors = system.monitors
+    for k, v in enumerate(mon_prev):
+        if monitors[k].terminal and not v > 0 and abs(v) <= level0[k]:
+            # a terminal monitor zero to rounding at the start (a curve whose pinned monitor
+            # vanishes together with it, accepted by continuation._start): on its boundary,
+            # the side where the object exists; leaving it is a sign change
+            mon_prev[k] = math.ulp(0.0)
+    stale = 0.0     # the scaled size of the last corrector update of the point y (see _noise)
     ds = opts.step
     y = y0
     bend: np.ndarray | None = None      # the branch's curvature, known after the first step
-    monitors = system.monitors
     watches = prob.watches
 
     later: list[Event] = []     # special points not located in this step: reported at its end
@@ -553,8 +621,11 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         # floats: the same numbers, without numpy's per-scalar cost)
         found = []
         mz, wz = Mz.tolist(), Wz.tolist()
-        for k, (a, b) in enumerate(zip(mon_prev, mz)):
-            if a != 0 and _sign(a) != _sign(b):
+        changed = [(k, a, b) for k, (a, b) in enumerate(zip(mon_prev, mz))
+                   if a != 0 and _sign(a) != _sign(b)]
+        noise = _noise(system, z, t_new, ds, changed, stale, opts) if changed else ()
+        for k, a, b in changed:
+            if k not in noise:
                 found.append((a / (a - b), "monitor", k))
         for k, (a, b) in enumerate(zip(watch_prev, wz)):
             if a > 0 and not b > 0:
@@ -675,7 +746,11 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         Y.append(z)
         iters.append(it)
         mons.append(Mz)
+        if noise:
+            # rounding noise: the last value before it stays the one compared with
+            mz = [mon_prev[k] if k in noise else v for k, v in enumerate(mz)]
         mon_prev = mz
+        stale = last if state == 1 and math.isfinite(last) else 0.0
         if later:
             events.extend(dataclasses.replace(e, index=len(Y) - 1) for e in later)
             later.clear()
