@@ -263,7 +263,8 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray,
             if new.steps < least:
                 new = _grown(pl, new, least, es * (e / np.sum(es)) if np.sum(es) > 0 else None,
                              order, opts.tolerance / 8)
-            new = _coarsest(prob, i, new, least, float(np.max(decay)), order, u, p, checked)
+            new = _coarsest(prob, i, new, least, (np.asarray(pl.fractions, float), decay), order,
+                            u, p, checked)
         steps = new.steps
         if steps > opts.max_steps:
             if pl.scheme == EXPLICIT:
@@ -304,8 +305,22 @@ def _grown(pl: SegmentPlan, new: SegmentPlan, least: int, es: np.ndarray | None,
     return pl.refined(2)
 
 
-def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int, decay: float, order: int,
-              u: np.ndarray, p: np.ndarray, checked: dict) -> SegmentPlan:
+def _stability(plan: SegmentPlan, T: float, profile: tuple[np.ndarray, np.ndarray]) -> float:
+    """The largest step length times the fastest decay rate on that step for ``plan`` of a
+    segment of duration ``T`` (:meth:`Problem.stiffness` per step), from the rates
+    ``profile = (nodes, rates)`` measured at the steps of another plan of the segment (the
+    fastest of those a step of ``plan`` overlaps)."""
+    c_old, rates = profile
+    c = np.asarray(plan.fractions, float)
+    lo = np.clip(np.searchsorted(c_old, c[:-1], side="right") - 1, 0, len(rates) - 1)
+    hi = np.clip(np.searchsorted(c_old, c[1:], side="left") - 1, 0, len(rates) - 1)
+    worst = np.array([np.max(rates[a: max(a, b) + 1]) for a, b in zip(lo, hi)])
+    return float(np.max(T * np.diff(c) * worst))
+
+
+def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
+              decay: tuple[np.ndarray, np.ndarray], order: int, u: np.ndarray, p: np.ndarray,
+              checked: dict) -> SegmentPlan:
     """The coarsest *verified* plan for explicit segment ``i`` at ``(u, p)`` with at least
     ``least`` steps, or ``plan`` (the one the error estimate asks for) where none is.
 
@@ -316,8 +331,9 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int, decay: float
     1 to 16 times the planner's (``tolerance / 8``) from the step errors of half as many
     equal steps, and of ``plan`` itself where it is a mesh.  A trial is verified where it
     has at least :data:`VERIFIED_GAIN` fewer steps than ``plan``, its longest step stays
-    within the explicit rule's stability (``decay``: the fastest decay rate along the
-    segment) and its global error, measured by step doubling at every node
+    within the explicit rule's stability (``decay``: the steps' fastest decay rates, as
+    nodes and rates, :func:`_stability`) and its global error, measured by step doubling at
+    every node
     (:func:`node_doubling_error`; kept in ``checked`` by ``(segment, plan)``), is below the
     planner's target.  Each family is searched by bisection in its number of steps (the
     error grows as steps are removed); only a checked trial is taken."""
@@ -327,6 +343,11 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int, decay: float
     x0, T, mode = u[j - n: j], float(u[j]), prob.segment_modes[i]
     target = opts.tolerance / 8
     S = plan.steps
+    c_old, rates = decay
+    if np.sum(T * np.diff(c_old) * rates) / opts.resolution * VERIFIED_GAIN > S:
+        # every plan whose steps keep within the explicit rule's stability has about
+        # as many steps as ``plan`` (the segment's steps are set by its stability): no trial
+        return plan
     families = [{SegmentPlan(max(opts.steps, int(math.ceil(S * r)))) for r in (0.4, 0.5, 0.6, 0.7, 0.8, 0.9)}]
     bases = [SegmentPlan(max(opts.steps, int(math.ceil(S / 2))))] + ([plan] if plan.mesh is not None else [])
     for base in bases:
@@ -336,7 +357,7 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int, decay: float
 
     def fits(t: SegmentPlan) -> bool:
         return (VERIFIED_GAIN * t.steps <= S and max(least, opts.steps) <= t.steps <= opts.max_steps
-                and T * t.largest * decay <= opts.resolution)
+                and _stability(t, T, decay) <= opts.resolution)
 
     def verified(t: SegmentPlan) -> bool:
         if (i, t) not in checked:
@@ -363,13 +384,15 @@ ROUNDING_FLOOR = 16 * np.finfo(float).eps
 
 
 def _calibrated(prob: Problem, u: np.ndarray, p: np.ndarray, old: Problem | None = None,
-                checked: dict | None = None) -> Problem:
+                checked: dict | None = None, measure: bool = False) -> Problem:
     """``prob`` with the :attr:`Problem.calibration` of its explicit segments' error
     estimates at ``(u, p)``: the global error measured by step doubling at every node
     (:func:`node_doubling_error`) over the tableau's estimate, at most 1.  A segment with
     the default plan keeps 1 (its estimate meets the tolerance as it is); one whose plan
-    is ``old``'s keeps ``old``'s factor; ``checked`` holds errors already measured, by
-    ``(segment, plan)``."""
+    is ``old``'s keeps ``old``'s factor; one whose error ``checked`` holds (by ``(segment,
+    plan)``: a plan the planner verified) gets its factor; the others (the plans the
+    estimate asked for) keep 1, unless ``measure`` (a merge of verified plans with others,
+    whose estimate may exceed the tolerance where the verified one did): then measured."""
     opts = prob.opts
     n = len(prob.model.state_names)
     default = SegmentPlan(opts.steps)
@@ -381,10 +404,13 @@ def _calibrated(prob: Problem, u: np.ndarray, p: np.ndarray, old: Problem | None
         if old is not None and i < len(old.plan) and old.plan[i] == pl:
             factors.append(old.calibration[i] if old.calibration is not None else 1.0)
             continue
+        d = (checked or {}).get((i, pl))
+        if d is None and not measure:
+            factors.append(1.0)
+            continue
         j = prob.segment_time_index[i]
         x0, T, mode = u[j - n: j], float(u[j]), prob.segment_modes[i]
         tab = float(np.sum(numeric_nodes(prob._built, mode, opts, pl, x0, T, p)[2]))
-        d = (checked or {}).get((i, pl))
         if d is None:
             d = node_doubling_error(prob._built, mode, opts, pl, x0, T, p)
         factors.append(min(1.0, max(d, ROUNDING_FLOOR) / tab) if tab > 0 and math.isfinite(d) else 1.0)
@@ -520,7 +546,8 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
             if merged_ is not finer:
                 # the merged plans' calibration at this point (the re-planned segments'
                 # factors were measured here, the others' are kept)
-                merged_ = _calibrated(merged_, z[: system.n_u], system.params(z), finer)
+                merged_ = _calibrated(merged_, z[: system.n_u], system.params(z), finer,
+                                      measure=True)
             finer = merged_
         else:
             finer = system.problem
