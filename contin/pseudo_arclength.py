@@ -450,6 +450,14 @@ def _touching(system: System, k: int, z0: np.ndarray, Xz: np.ndarray, X: np.ndar
     return zl, tau, itl
 
 
+#: The turn of the tangent (a fraction of ContinuationOptions.max_angle) the step after an
+#: accepted one is sized for: about 1.4 times the last step where that one turned by half the
+#: largest angle, shorter where it turned by more than 70 % of it (a step turning by more than
+#: the largest angle is rejected and halved; growing by 1.5 into that, as the corrector's
+#: iterations alone would have it, rejected a quarter of the steps along the lumped
+#: drill-string's curved branch).
+TURN_AIM = 0.7
+
 #: How far the primary parameter's tangent component at a step's terminal event may be
 #: reversed, relative to its size at the step's start, and still count as a turning point
 #: at the event itself (a non-smooth fold: about 1e-9 and less, the location's error).
@@ -763,12 +771,17 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
         # the curvature over the step just taken (its own ds, before the step control
         # changes it): the fused step computed it; Python's iterations (state != 1) did not
         bend = system.last_bend if state == 1 else curvature(t, t_new, ds)
+        taken = ds
         if it <= 2:
             ds = min(opts.max_step, ds * growth)
         elif it <= 3:
             ds = min(opts.max_step, ds * 1.5)
         elif it >= 5:
             ds = max(opts.min_step, ds * 0.6)
+        if turn > 0 and ds * turn > TURN_AIM * opts.max_angle * taken:
+            # the tangent turns about in proportion to the step: the next step is sized to
+            # turn by TURN_AIM of the largest angle (instead of growing into a rejection)
+            ds = max(opts.min_step, min(ds, taken * TURN_AIM * opts.max_angle / turn))
         y, t = z, t_new
 
 

@@ -109,3 +109,28 @@ def test_a_replanned_trace_goes_on_with_its_step(monkeypatch):
     assert replans, calls
     for (_, _, step), (start, _, _) in replans:
         assert start == step
+
+
+def test_the_step_after_a_sharp_turn_is_sized_by_the_turn(monkeypatch):
+    """The step after an accepted one that turned the tangent by more than TURN_AIM of the
+    largest angle is shortened in proportion (it grew by 1.5 into a rejection before)."""
+    from contin import pseudo_arclength as pal
+    from contin import system as system_mod
+    from contin.options import ContinuationOptions
+    seen = []
+    plain = system_mod.System.step
+
+    def step(self, y, t, ds, *a, **k):
+        out = plain(self, y, t, ds, *a, **k)
+        seen.append((ds, out[3], out[7]))
+        return out
+    monkeypatch.setattr(system_mod.System, "step", step)
+    m = lumped_drillstring.model(N=2, Omega2=3.0)
+    opts = ContinuationOptions()
+    continuation.branch(m, "stick-slip", "Omega2", 3.0, 1.6, options=opts)
+    aim = pal.TURN_AIM * opts.max_angle
+    sharp = [(a, b) for a, b in zip(seen, seen[1:])
+             if a[2] == 1 and aim < a[1] <= opts.max_angle and a[0] > 0 and b[0] > 0]
+    assert sharp
+    for (ds, turn, _), (nxt, _, _) in sharp:
+        assert nxt <= ds * aim / turn * (1 + 1e-12)
