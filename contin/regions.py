@@ -94,7 +94,9 @@ def crossings(curve: Branch, a: float, model=None) -> np.ndarray:
     """Values of the fold parameter where the curve meets the line ``first free = a``
     (sorted); a NaN at the end where a crossing could not be solved (Newton's method did
     not converge, or reached a crossing another piece of the curve gives as well: one of
-    the two is then unaccounted for)."""
+    the two is then unaccounted for), or where the line lies just beyond a turn of the
+    curve in ``a`` (:func:`_beyond_a_turn`: the curve may meet it there though no traced
+    chord does)."""
     return _crossings(curve, a, lambda: _Solver(curve, model))
 
 
@@ -125,7 +127,41 @@ def _crossings(curve: Branch, a: float, make_solver) -> np.ndarray:
     if both.size > 1 and solved.size:
         near = np.diff(both) <= 1e-10 * (1.0 + np.abs(both[1:]))
         lost |= bool(np.any(near))
+    lost |= _beyond_a_turn(A, B, float(a))
     return np.append(both, np.nan) if lost else both
+
+
+def _beyond_a_turn(A: np.ndarray, B: np.ndarray, a: float) -> bool:
+    """Whether the line ``a`` lies just beyond a traced point where the curve turns back
+    in ``a`` (a local extremum of ``A`` along the curve), within the reach of the true turn:
+    the curve turns between that point's neighbours and may reach beyond the traced
+    extreme, where no chord meets the line although the curve does (twice).  The reach:
+    twice the overshoot of the parabola through the three points (parametrised by their
+    chord length, scaled by the curve's extent), at least a tenth of the smaller step in
+    ``a`` to a neighbour."""
+    if len(A) < 3:
+        return False
+    sa = max(float(np.ptp(A)), 1e-300)
+    sb = max(float(np.ptp(B)), 1e-300)
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(A) / sa, np.diff(B) / sb))])
+    for i in range(1, len(A) - 1):
+        d0, d1 = A[i] - A[i - 1], A[i + 1] - A[i]
+        if not d0 * d1 < 0:
+            continue
+        sign = 1.0 if d0 < 0 else -1.0           # +1: a minimum of A (the curve reaches below)
+        if not 0 < sign * (A[i] - a):
+            continue
+        # the parabola through the three points, in the chord length s
+        x = s[i - 1: i + 2] - s[i]
+        try:
+            c2, c1, _ = np.polyfit(x, A[i - 1: i + 2], 2)
+        except (np.linalg.LinAlgError, ValueError):
+            c2 = c1 = 0.0
+        over = c1 * c1 / (4 * c2) if sign * c2 > 0 else 0.0      # how far the vertex lies beyond
+        reach = max(2.0 * abs(over), 0.1 * min(abs(d0), abs(d1)))
+        if sign * (A[i] - a) <= reach:
+            return True
+    return False
 
 
 def classify(curve: Branch, a, b, model=None) -> np.ndarray:

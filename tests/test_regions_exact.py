@@ -92,3 +92,26 @@ def test_near_a_turn_of_the_curve_unknown_never_wrong():
         if av >= 0.05:
             assert np.all(np.isfinite(got)), av       # away from the turn: solved
     assert unknown < 15
+
+
+def test_a_line_just_beyond_a_traced_turn_is_unknown_not_empty():
+    """Between the cusp's tip (a = 0) and the curve's traced point nearest to it no chord
+    meets the line a = const, though the curve does (twice): crossings says so with a NaN
+    (never an empty answer there), and the points of such a line are UNKNOWN."""
+    from contin import FixedPointObject, HybridModel, Parameter
+    m = HybridModel("cusp", ["x"], [Parameter("mu", 0.0, "", -10, 10), Parameter("a", 1.0, "", -10, 10)])
+    x = m.x[0]
+    mu, a = m.p["mu"], m.p["a"]
+    m.add_mode("flow", [mu + a * x - x ** 3])
+    m.add_object(FixedPointObject("eq", "flow", lambda v: np.array([1.2])))
+    fold = continuation.locate(m, "mu", "fold", obj="eq")
+    c = continuation.fold_curve(m, fold, "a", bounds=(-0.5, 1.5))
+    c.meta["exists_side"] = 1
+    tip = float(np.min(c.values("a")))
+    assert tip > 0
+    for av in np.linspace(0.02 * tip, 0.98 * tip, 7):
+        got = regions.crossings(c, float(av))
+        assert got.size and not np.all(np.isfinite(got)), (av, got)
+        assert (regions.classify(c, np.full(2, av), np.array([0.0, 1.0])) == regions.UNKNOWN).all()
+    # far beyond the turn the line meets nothing: no crossing, and nothing is made up
+    assert regions.crossings(c, -0.4).size == 0
