@@ -663,6 +663,15 @@ def _finest(*systems: System) -> System:
         prob = _merged(prob, s.problem)
     if prob is best.problem:
         return best
+    if any(s.problem.calibration is not None for s in systems):
+        # a segment keeps the calibration of a system whose plan it has, a merged one the
+        # largest of theirs (finer than each: its error is not above theirs)
+        own = [s.problem.calibration or (1.0,) * len(prob.plan) for s in systems]
+        factors = []
+        for i, pl in enumerate(prob.plan):
+            same = [k[i] for k, s in zip(own, systems) if s.problem.plan[i] == pl]
+            factors.append(max(same) if same else max(k[i] for k in own))
+        prob = prob.calibrated(factors)
     new = System(prob, best.model.pdict(best.p), best.free, best.pinned, best.spans)
     new.scale = best.scale.copy()
     return new
@@ -765,8 +774,10 @@ def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
         stable, M = np.concatenate(stable), np.vstack(M)
         E = np.hstack(E)
         summaries = dict(prob.scalar_columns(U))
+        calib = prob.calibration or (1.0,) * len(prob.segment_labels)
         for j, label in enumerate(prob.segment_labels):
-            summaries[f"error:{label}"] = E[j]
+            # the estimate the tolerance is compared with (Problem.errors: calibrated)
+            summaries[f"error:{label}"] = E[j] * calib[j]
         for j, name in enumerate(prob.observable_names):
             summaries[f"{name}_max"] = hi[j]
             summaries[f"{name}_min"] = lo[j]

@@ -134,3 +134,14 @@ def test_the_step_after_a_sharp_turn_is_sized_by_the_turn(monkeypatch):
     assert sharp
     for (ds, turn, _), (nxt, _, _) in sharp:
         assert nxt <= ds * aim / turn * (1 + 1e-12)
+
+
+def test_reported_errors_are_the_ones_compared_with_the_tolerance():
+    """A branch's error:<segment> columns are the calibrated estimates the trace checks (an
+    independent tester found the raw tableau's 1.7e-11 reported on N = 8, cs = 10, against
+    the tolerance 1e-11, where the measured error was 2e-13)."""
+    m = lumped_drillstring.model(N=8, cs=10.0, Omega2=4.6)
+    b = continuation.branch(m, "stick-slip", "Omega2", 4.6, 4.65)
+    tol = IntegrationOptions().tolerance
+    for label in b._problem.segment_labels:
+        assert np.all(b.summary(f"error:{label}") <= tol), label
