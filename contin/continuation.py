@@ -348,16 +348,23 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
         # every plan whose steps keep within the explicit rule's stability has about
         # as many steps as ``plan`` (the segment's steps are set by its stability): no trial
         return plan
-    families = [{SegmentPlan(max(opts.steps, int(math.ceil(S * r)))) for r in (0.4, 0.5, 0.6, 0.7, 0.8, 0.9)}]
+    # each family from coarse to fine (made when first looked at)
+    families = [[lambda r=r: SegmentPlan(max(opts.steps, int(math.ceil(S * r))))
+                 for r in (0.4, 0.5, 0.6, 0.7, 0.8, 0.9)]]
     bases = [SegmentPlan(max(opts.steps, int(math.ceil(S / 2))))] + ([plan] if plan.mesh is not None else [])
     for base in bases:
-        es = numeric_nodes(prob._built, mode, opts, base, x0, T, p)[2]
-        if np.all(np.isfinite(es)) and np.sum(es) > 0:
-            families.append({equidistributed(base, es, order, target * 2.0 ** k) for k in range(5)})
+        def meshes(base=base):
+            es = numeric_nodes(prob._built, mode, opts, base, x0, T, p)[2]
+            return es if np.all(np.isfinite(es)) and np.sum(es) > 0 else None
+        memo: dict = {}
 
-    def fits(t: SegmentPlan) -> bool:
-        return (VERIFIED_GAIN * t.steps <= S and max(least, opts.steps) <= t.steps <= opts.max_steps
-                and _stability(t, T, decay) <= opts.resolution)
+        def profile(meshes=meshes, memo=memo):
+            if "es" not in memo:
+                memo["es"] = meshes()
+            return memo["es"]
+        families.append([lambda k=k, base=base, profile=profile:
+                         None if profile() is None else equidistributed(base, profile(), order, target * 2.0 ** k)
+                         for k in range(4, -1, -1)])
 
     def verified(t: SegmentPlan) -> bool:
         if (i, t) not in checked:
@@ -366,16 +373,23 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
 
     best = plan
     for family in families:
-        trials = sorted((t for t in family if fits(t)), key=lambda t: (t.steps, str(t)))
-        lo, hi = 0, len(trials)
+        made: dict[int, SegmentPlan | None] = {}
+        lo, hi = 0, len(family)
         while lo < hi:
             mid = (lo + hi) // 2
-            if (trials[mid].steps, str(trials[mid])) >= (best.steps, str(best)):
-                hi = mid            # no coarser than the best found: not checked
-            elif verified(trials[mid]):
-                best, hi = trials[mid], mid
+            if mid not in made:
+                made[mid] = family[mid]()
+            t = made[mid]
+            if t is None:
+                break
+            if VERIFIED_GAIN * t.steps > S or t.steps > opts.max_steps or \
+                    (t.steps, str(t)) >= (best.steps, str(best)):
+                hi = mid            # not coarser than needed: a coarser one of the family
+            elif t.steps < max(least, opts.steps) or _stability(t, T, decay) > opts.resolution \
+                    or not verified(t):
+                lo = mid + 1        # too coarse: a finer one
             else:
-                lo = mid + 1
+                best, hi = t, mid
     return best
 
 

@@ -37,11 +37,34 @@ NEIGHBOUR = 2.0
 def _lengths(h: np.ndarray, C: np.ndarray, q: float, tau: float) -> np.ndarray:
     hn = (tau / C) ** (1.0 / q)
     hn = np.clip(hn, h / REFINE, h * COARSEN)
-    for j in range(1, len(hn)):                  # neighbours within NEIGHBOUR: only shorten
-        hn[j] = min(hn[j], NEIGHBOUR * hn[j - 1])
-    for j in range(len(hn) - 2, -1, -1):
-        hn[j] = min(hn[j], NEIGHBOUR * hn[j + 1])
-    return hn
+    return _neighbours(hn)
+
+
+def _neighbours(hn: np.ndarray) -> np.ndarray:
+    """``hn`` shortened so that neighbours stay within NEIGHBOUR of each other: the
+    forward pass ``hn[j] = min(hn[j], NEIGHBOUR hn[j-1])``, then the backward one.  With
+    NEIGHBOUR = 2 each pass is ``min_k 2^|j-k| hn[k]``, a running minimum of ``hn[k] 2^-k``
+    (products by powers of two are exact, so the numbers are the loop's), in blocks of
+    512 steps (2^-512 stays far from underflow)."""
+    if NEIGHBOUR != 2.0 or len(hn) < 2:
+        hn = hn.copy()
+        for j in range(1, len(hn)):
+            hn[j] = min(hn[j], NEIGHBOUR * hn[j - 1])
+        for j in range(len(hn) - 2, -1, -1):
+            hn[j] = min(hn[j], NEIGHBOUR * hn[j + 1])
+        return hn
+
+    def forward(v: np.ndarray) -> np.ndarray:
+        out = np.empty_like(v)
+        carry = np.inf                              # the bound the last block passes on
+        for a in range(0, len(v), 512):
+            blk = v[a: a + 512]
+            k = np.arange(len(blk), dtype=float)
+            w = np.minimum.accumulate(np.minimum(blk, carry * 2.0 ** (k + 1)) * 2.0 ** -k) * 2.0 ** k
+            out[a: a + len(blk)] = w
+            carry = w[-1]
+        return out
+    return forward(forward(hn)[::-1])[::-1]
 
 
 def equidistributed(plan: SegmentPlan, errors: np.ndarray, order: int,

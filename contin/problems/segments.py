@@ -25,6 +25,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
+from .. import compiled
 from ..errors import NoSolution
 from ..flow import IntegrationOptions, SegmentPlan, _step_function, segment_flow, step_errors
 from ..model import HybridModel
@@ -313,16 +314,22 @@ _STEPS: dict[tuple, ca.Function] = {}
 
 def _tangent_step(model: HybridModel, mode: str, opts: IntegrationOptions, scheme: str) -> ca.Function:
     """``(x, dx, h, p) -> (x1, dx1, err)``: one step of ``scheme`` with its forward
-    derivative in the direction ``dx`` (cached)."""
-    key = (model.fingerprint(), mode, opts.key(), scheme)
+    derivative in the direction ``dx`` (memoised; compiled through the disk cache, keyed
+    by the model, the mode and the options)."""
+    key = (model.fingerprint(), mode, opts.key(), scheme, compiled.mode(), str(compiled.cache_dir()))
     if key not in _STEPS:
         n, m = len(model.state_names), model.psym.shape[0]
         seq = opts.stiff_sequence if scheme != "explicit" else opts.sequence
-        f = model.vector_field(mode)
-        step = _step_function(lambda x, q: f(x, q), n, m, seq, scheme)
-        x, dx, h, p = ca.SX.sym("x", n), ca.SX.sym("dx", n), ca.SX.sym("h"), ca.SX.sym("p", m)
-        x1, err = step(x, h, p)
-        _STEPS[key] = ca.Function("tangent_step", [x, dx, h, p], [x1, ca.jtimes(x1, x, dx), err])
+
+        def build() -> ca.Function:
+            f = model.vector_field(mode)
+            step = _step_function(lambda x, q: f(x, q), n, m, seq, scheme)
+            x, dx, h, p = ca.SX.sym("x", n), ca.SX.sym("dx", n), ca.SX.sym("h"), ca.SX.sym("p", m)
+            x1, err = step(x, h, p)
+            return ca.Function("tangent_step", [x, dx, h, p], [x1, ca.jtimes(x1, x, dx), err])
+        tag = "".join(c if c.isalnum() else "_" for c in mode)
+        _STEPS[key] = compiled.cached(build, model.fingerprint(), "tangent step", mode, opts.key(),
+                                      scheme, name=f"tangent_step_{tag}_{scheme}")
     return _STEPS[key]
 
 
