@@ -336,7 +336,9 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
     every node
     (:func:`node_doubling_error`; kept in ``checked`` by ``(segment, plan)``), is below the
     planner's target.  Each family is searched by bisection in its number of steps (the
-    error grows as steps are removed); only a checked trial is taken."""
+    error grows as steps are removed); only a checked trial is taken.  ``plan``'s own error
+    is measured first (kept in ``checked``: the calibration uses it): where it is not
+    ``VERIFIED_GAIN ** order`` times below the target, no trial is tried."""
     opts = prob.opts
     n = len(prob.model.state_names)
     j = prob.segment_time_index[i]
@@ -347,6 +349,12 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
     if np.sum(T * np.diff(c_old) * rates) / opts.resolution * VERIFIED_GAIN > S:
         # every plan whose steps keep within the explicit rule's stability has about
         # as many steps as ``plan`` (the segment's steps are set by its stability): no trial
+        return plan
+    # the plan itself first: where its measured error is within the gain's reach of the
+    # target (by the estimate's order: VERIFIED_GAIN**order times below it at least), no
+    # trial with fewer steps meets it either (one check instead of a search)
+    checked[(i, plan)] = node_doubling_error(prob._built, mode, opts, plan, x0, T, p)
+    if not checked[(i, plan)] * VERIFIED_GAIN ** order <= target:
         return plan
     # each family from coarse to fine (made when first looked at)
     families = [[lambda r=r: SegmentPlan(max(opts.steps, int(math.ceil(S * r))))
