@@ -382,20 +382,41 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
     best = plan
     for family in families:
         made: dict[int, SegmentPlan | None] = {}
-        lo, hi = 0, len(family)
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if mid not in made:
-                made[mid] = family[mid]()
-            t = made[mid]
-            if t is None:
-                break
+
+        def trial(k: int) -> SegmentPlan | None:
+            if k not in made:
+                made[k] = family[k]()
+            return made[k]
+
+        def judge(t: SegmentPlan) -> int:
+            """-1: finer than needed (a coarser one of the family), +1: too coarse or
+            not verified (a finer one), 0: verified."""
             if VERIFIED_GAIN * t.steps > S or t.steps > opts.max_steps or \
                     (t.steps, str(t)) >= (best.steps, str(best)):
-                hi = mid            # not coarser than needed: a coarser one of the family
-            elif t.steps < max(least, opts.steps) or _stability(t, T, decay) > opts.resolution \
+                return -1
+            if t.steps < max(least, opts.steps) or _stability(t, T, decay) > opts.resolution \
                     or not verified(t):
-                lo = mid + 1        # too coarse: a finer one
+                return 1
+            return 0
+        # the finest member that saves enough first: where it is not verified, no coarser
+        # one is (one check for a family that cannot help)
+        hi = len(family)
+        while hi > 0 and trial(hi - 1) is not None and judge(trial(hi - 1)) < 0:
+            hi -= 1
+        if hi == 0 or trial(hi - 1) is None or judge(trial(hi - 1)) > 0:
+            continue
+        best, hi = trial(hi - 1), hi - 1
+        lo = 0
+        while lo < hi:
+            mid = (lo + hi) // 2
+            t = trial(mid)
+            if t is None:
+                break
+            verdict = judge(t)
+            if verdict < 0:
+                hi = mid
+            elif verdict > 0:
+                lo = mid + 1
             else:
                 best, hi = t, mid
     return best
