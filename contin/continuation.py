@@ -337,8 +337,11 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
     (:func:`node_doubling_error`; kept in ``checked`` by ``(segment, plan)``), is below the
     planner's target.  Each family is searched by bisection in its number of steps (the
     error grows as steps are removed); only a checked trial is taken.  ``plan``'s own error
-    is measured first (kept in ``checked``: the calibration uses it): where it is not
-    ``VERIFIED_GAIN ** order`` times below the target, no trial is tried."""
+    is measured first: where it is not ``VERIFIED_GAIN ** order`` times below the target,
+    no trial is tried.  (It does not calibrate ``plan``: a calibrated estimate delays the
+    next re-plan, which then asks for more steps where the error grows fast along the
+    branch; measured on the lumped chain's fold search, N = 16: the stick segment's plan
+    at the fold grew to 201 steps instead of 134.)"""
     opts = prob.opts
     n = len(prob.model.state_names)
     j = prob.segment_time_index[i]
@@ -353,8 +356,8 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
     # the plan itself first: where its measured error is within the gain's reach of the
     # target (by the estimate's order: VERIFIED_GAIN**order times below it at least), no
     # trial with fewer steps meets it either (one check instead of a search)
-    checked[(i, plan)] = node_doubling_error(prob._built, mode, opts, plan, x0, T, p)
-    if not checked[(i, plan)] * VERIFIED_GAIN ** order <= target:
+    own = node_doubling_error(prob._built, mode, opts, plan, x0, T, p)
+    if not own * VERIFIED_GAIN ** order <= target:
         return plan
     # each family from coarse to fine (made when first looked at)
     families = [[lambda r=r: SegmentPlan(max(opts.steps, int(math.ceil(S * r))))
