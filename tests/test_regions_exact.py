@@ -61,12 +61,9 @@ def test_a_loaded_curve_needs_its_model(curve, tmp_path):
     assert regions.crossings(d, float(c.values("k2")[3]))[0] == c.values("Omega2")[3]
 
 
-def test_near_a_turn_of_the_curve_unknown_never_wrong():
-    """The fold curve of x' = mu + a x - x^3 turns back in a at the cusp: mu = +-2 (a/3)^1.5.
-    Near the turn Newton's method with a held may reach the other arm's crossing; such a
-    line is UNKNOWN, never classified wrongly; away from it both crossings are exact."""
-    import math
-
+def _cusp_curve():
+    """The fold curve of x' = mu + a x - x^3 in (a, mu), a in [-0.5, 1.5]: it turns back in
+    a at the cusp a = 0, mu = +-2 (a/3)^1.5."""
     from contin import FixedPointObject, HybridModel, Parameter
     m = HybridModel("cusp", ["x"], [Parameter("mu", 0.0, "", -10, 10), Parameter("a", 1.0, "", -10, 10)])
     x = m.x[0]
@@ -76,6 +73,16 @@ def test_near_a_turn_of_the_curve_unknown_never_wrong():
     fold = continuation.locate(m, "mu", "fold", obj="eq")
     c = continuation.fold_curve(m, fold, "a", bounds=(-0.5, 1.5))
     c.meta["exists_side"] = 1       # inside: an odd number of crossings below (for the test)
+    return c
+
+
+def test_near_a_turn_of_the_curve_unknown_never_wrong():
+    """The fold curve of x' = mu + a x - x^3 turns back in a at the cusp: mu = +-2 (a/3)^1.5.
+    Near the turn Newton's method with a held may reach the other arm's crossing; such a
+    line is UNKNOWN, never classified wrongly; away from it both crossings are exact."""
+    import math
+
+    c = _cusp_curve()
     unknown = 0
     for av in np.concatenate([np.linspace(0.0009, 0.0115, 40), np.linspace(0.05, 1.4, 30)]):
         r = 2 * (av / 3) ** 1.5
@@ -98,15 +105,7 @@ def test_a_line_just_beyond_a_traced_turn_is_unknown_not_empty():
     """Between the cusp's tip (a = 0) and the curve's traced point nearest to it no chord
     meets the line a = const, though the curve does (twice): crossings says so with a NaN
     (never an empty answer there), and the points of such a line are UNKNOWN."""
-    from contin import FixedPointObject, HybridModel, Parameter
-    m = HybridModel("cusp", ["x"], [Parameter("mu", 0.0, "", -10, 10), Parameter("a", 1.0, "", -10, 10)])
-    x = m.x[0]
-    mu, a = m.p["mu"], m.p["a"]
-    m.add_mode("flow", [mu + a * x - x ** 3])
-    m.add_object(FixedPointObject("eq", "flow", lambda v: np.array([1.2])))
-    fold = continuation.locate(m, "mu", "fold", obj="eq")
-    c = continuation.fold_curve(m, fold, "a", bounds=(-0.5, 1.5))
-    c.meta["exists_side"] = 1
+    c = _cusp_curve()
     tip = float(np.min(c.values("a")))
     assert tip > 0
     for av in np.linspace(0.02 * tip, 0.98 * tip, 7):
