@@ -283,8 +283,8 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray,
 #: A segment gets a non-uniform mesh unchecked only if equal steps would need this many
 #: times more steps: a mesh equidistributes the *local* error estimate, which can let the
 #: global error grow on long slow arcs near a saddle (where local errors are small but
-#: amplified); where the error is spread out, equal steps are the safer choice.  A mesh
-#: The planner's coarser trials (:func:`_coarsest`) are checked by the global error itself.
+#: amplified); where the error is spread out, equal steps are the safer choice.  The
+#: planner's coarser trials (:func:`_coarsest`) are checked by the global error itself.
 MESH_GAIN = 2.0
 #: A verified trial replaces the estimate's plan only where it saves at least this factor.
 VERIFIED_GAIN = 1.15
