@@ -31,8 +31,8 @@ from .model import CycleObject, FixedPointObject, GrazingObject, HybridModel
 from .options import ContinuationOptions
 from .problems import Cycle, FixedPoint, Grazing, Problem
 from .problems.base import CHUNK, _Batched
-from .problems.segments import (doubling_error, lower_bound_sx, node_doubling_error, numeric_nodes,
-                                segment_profile, step_decay_rates)
+from .problems.segments import (doubling_check, doubling_error, lower_bound_sx, node_doubling_error,
+                                numeric_nodes, segment_profile, step_decay_rates)
 from .summary import hermite_extrema
 from .system import System
 
@@ -213,7 +213,7 @@ def planned(prob: Problem, u: np.ndarray, p: np.ndarray, X: np.ndarray,
         return None
     z = prob.stiffness(u, p)
     plans = list(prob.plan)
-    checked: dict = {}          # node-doubling errors measured here, by (segment, plan)
+    checked: dict = {}          # (doubling error, estimate) measured here, by (segment, plan)
     for i, e in enumerate(err):
         if e <= opts.tolerance:
             continue
@@ -334,7 +334,8 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
     within the explicit rule's stability (``decay``: the steps' fastest decay rates, as
     nodes and rates, :func:`_stability`) and its global error, measured by step doubling at
     every node
-    (:func:`node_doubling_error`; kept in ``checked`` by ``(segment, plan)``), is below the
+    (:func:`node_doubling_error`; kept in ``checked`` by ``(segment, plan)`` with the
+    tableau's estimate, :func:`doubling_check`), is below the
     planner's target.  Each family is searched by bisection in its number of steps (the
     error grows as steps are removed); only a checked trial is taken.  ``plan``'s own error
     is measured first: where it is not ``VERIFIED_GAIN ** order`` times below the target,
@@ -379,8 +380,8 @@ def _coarsest(prob: Problem, i: int, plan: SegmentPlan, least: int,
 
     def verified(t: SegmentPlan) -> bool:
         if (i, t) not in checked:
-            checked[(i, t)] = node_doubling_error(prob._built, mode, opts, t, x0, T, p)
-        return checked[(i, t)] <= target
+            checked[(i, t)] = doubling_check(prob._built, mode, opts, t, x0, T, p)
+        return checked[(i, t)][0] <= target
 
     best = plan
     for family in families:
@@ -450,15 +451,13 @@ def _calibrated(prob: Problem, u: np.ndarray, p: np.ndarray, old: Problem | None
         if old is not None and i < len(old.plan) and old.plan[i] == pl:
             factors.append(old.calibration[i] if old.calibration is not None else 1.0)
             continue
-        d = (checked or {}).get((i, pl))
-        if d is None and not measure:
+        known = (checked or {}).get((i, pl))
+        if known is None and not measure:
             factors.append(1.0)
             continue
         j = prob.segment_time_index[i]
         x0, T, mode = u[j - n: j], float(u[j]), prob.segment_modes[i]
-        tab = float(np.sum(numeric_nodes(prob._built, mode, opts, pl, x0, T, p)[2]))
-        if d is None:
-            d = node_doubling_error(prob._built, mode, opts, pl, x0, T, p)
+        d, tab = known if known is not None else doubling_check(prob._built, mode, opts, pl, x0, T, p)
         factors.append(min(1.0, max(d, ROUNDING_FLOOR) / tab) if tab > 0 and math.isfinite(d) else 1.0)
     if all(k == 1.0 for k in factors):
         return prob if prob.calibration is None else prob.calibrated(factors)

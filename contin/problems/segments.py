@@ -367,13 +367,21 @@ def node_doubling_error(model: HybridModel, mode: str, opts: IntegrationOptions,
     states accurate but amplifies that mode in the Jacobians (the multipliers, Newton's
     method).  The planner's check of the plans its error model proposes
     (:func:`contin.continuation.planned`)."""
-    a, da, _ = numeric_nodes(model, mode, opts, plan, x0, T, p)
+    return doubling_check(model, mode, opts, plan, x0, T, p)[0]
+
+
+def doubling_check(model: HybridModel, mode: str, opts: IntegrationOptions, plan: SegmentPlan,
+                   x0: np.ndarray, T: float, p: np.ndarray) -> tuple[float, float]:
+    """``(error, estimate)``: :func:`node_doubling_error` and the tableau's estimate of the
+    segment under ``plan`` (the sum of its steps' estimates), from the same integration."""
+    a, da, es = numeric_nodes(model, mode, opts, plan, x0, T, p)
     b, db, _ = numeric_nodes(model, mode, opts, plan.refined(2), x0, T, p)
     b, db = b[:, ::2], db[:, ::2]
+    tab = float(np.sum(es))
     if not all(np.all(np.isfinite(v)) for v in (a, b, da, db)):
-        return math.inf
+        return math.inf, tab
     rel = lambda u, v: float(np.max(np.max(np.abs(u - v), axis=0) / (1.0 + np.max(np.abs(v), axis=0))))
-    return max(rel(a, b), rel(da[:, -1:], db[:, -1:]))
+    return max(rel(a, b), rel(da[:, -1:], db[:, -1:])), tab
 
 
 def touching(model: HybridModel, seg_mode: str, expr: ca.SX, x0: ca.SX, tau: ca.SX, p: ca.SX,
