@@ -77,7 +77,16 @@ def test_an_unstable_coarse_mesh_is_refused():
     m = lumped_drillstring.model(N=N)
     integ = IntegrationOptions(tolerance=1e-7, resolution=99.0)
     f = continuation.locate_fold(m, "Omega2", integration=integ)
-    assert abs(f.value - 4.68266193) < 1e-6
+    # the fold is the slip arc's tangential arrival: from the located start state, scipy's
+    # slip arc ends with the bit's speed and acceleration both zero
+    v = dict(m.values, Omega2=f.value)
+    j = continuation.problem(m, "stick-slip", integ).segment_time_index[0]
+    u = np.asarray(f.u)
+    rhs = chain_rhs(v, N, False)
+    end = solve_ivp(rhs, (0.0, u[j]), u[j - 2 * N: j], method="DOP853", rtol=1e-12,
+                    atol=1e-12).y[:, -1]
+    assert abs(end[2 * N - 1]) < 1e-6
+    assert abs(rhs(0.0, end)[2 * N - 1]) < 1e-6
 
 
 def test_calibrated_problems_share_what_is_built():
