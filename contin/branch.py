@@ -502,7 +502,7 @@ class Branch:
         if prob is None or integration is not None or (model is not None and prob.model is not model):
             if model is None:
                 raise ModelError("this branch was loaded from a file: pass model= to rebuild orbits")
-            from .continuation import problem as make_problem
+            from .problems.registry import problem as make_problem
             prob = make_problem(model, self.object, integration, self._stored_plan(integration))
             if list(prob.unknown_names) != self.unknown_names:
                 raise FileFormatError(
@@ -510,7 +510,7 @@ class Branch:
                     f"model {model.name} has {', '.join(prob.unknown_names)}: another version of the model")
         # the problem takes the parameters in the model's order (a CSV stores the free ones first)
         order = [self.parameter_names.index(n) for n in prob.model.parameters]
-        from .continuation import LOCK      # compiled functions evaluate into shared buffers
+        from .compiled import LOCK      # compiled functions evaluate into shared buffers
         with LOCK:
             check_solution(self, i, prob)
             X, t, *_ = prob.batch_pointdata(self.U[i:i + 1], self.P[i:i + 1][:, order])

@@ -53,6 +53,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -60,6 +61,11 @@ from typing import Callable
 
 import casadi as ca
 import numpy as np
+
+#: One computation at a time per process: the problems' compiled functions evaluate into
+#: shared buffers (threads calling the front door are serialised, not corrupted; callers
+#: that evaluate problems directly hold it too)
+LOCK = threading.RLock()
 
 _SOURCE_HASH: str | None = None
 _LOADED: dict[str, ca.Function] = {}

@@ -156,7 +156,7 @@ class SegmentPlan:
     step ``j`` of a segment of duration ``T`` is ``T * mesh[j] / sum(mesh)``.  Without it
     the steps are equal.  A mesh is a fixed partition of the segment's (unknown) duration,
     so the flow stays a smooth function of ``(x0, T, p)`` and its derivatives stay exact;
-    the planner (``continuation.planned``) puts short steps where the segment's error
+    the planner (``planning.planned``) puts short steps where the segment's error
     estimate is concentrated (a boundary layer of a stiff friction law, say).
     """
 

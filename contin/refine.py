@@ -33,7 +33,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from . import continuation
+from . import continuation, planning
 from . import pseudo_arclength as pal
 from .errors import ConvergenceError, NoSolution, ParameterError
 from .model import CycleObject, HybridModel
@@ -71,7 +71,7 @@ class Refiner:
 
     The integration follows the engine's rule: where a segment's error estimate at the
     refined point exceeds the tolerance, the problem is rebuilt with the plan
-    :func:`contin.continuation.planned` gives and Newton's method runs again from there;
+    :func:`contin.planning.planned` gives and Newton's method runs again from there;
     the finer plan is kept for the next points (neighbours need about the same)."""
 
     def __init__(self, model: HybridModel, obj: str, monitor: str, param: str,
@@ -156,7 +156,7 @@ class Refiner:
             y, v = z[: s.n_u].copy(), float(z[-1])
             # a virtual point is refused before any (costly) refinement of the integration
             self._check_real(s, M, X)
-            finer = continuation.planned(s.problem, y, s.params(z), X)
+            finer = planning.planned(s.problem, y, s.params(z), X)
             if finer is None:
                 break
             self.problem = finer

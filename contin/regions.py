@@ -34,7 +34,8 @@ class _Solver:
 
     def __init__(self, curve: Branch, model=None) -> None:
         from . import pseudo_arclength as pal
-        from .continuation import LOCK, problem as make_problem
+        from .compiled import LOCK
+        from .problems.registry import problem as make_problem
         from .options import ContinuationOptions
         prob = curve._problem
         if model is not None and (prob is None or prob.model is not model):

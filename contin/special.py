@@ -135,7 +135,7 @@ def plain(value: Any) -> Any:
 # ---------------------------------------------------------------------- cycle points
 def _pointdata(prob, u: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The orbit samples ``(n, samples)`` and the monodromy matrix of one cycle point."""
-    from .continuation import LOCK
+    from .compiled import LOCK
     with LOCK:
         X, _, _, _, S, *_ = prob.batch_pointdata(u[None, :], p[None, :])
     n = len(prob.model.state_names)

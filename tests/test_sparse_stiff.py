@@ -139,7 +139,7 @@ def test_planner_keeps_a_resolvable_chain_explicit():
     twice as many are stable and cost less than the semi-implicit ones (its step has about
     four times the instructions and needs as many steps): the planner stays explicit.  A
     segment stable only beyond max_steps still goes semi-implicit."""
-    from contin import continuation
+    from contin import continuation, planning
     from contin.system import System
     m = lumped_drillstring.model(N=8, Omega2=3.0)
     prob = continuation.problem(m, "stick-slip")
@@ -149,10 +149,10 @@ def test_planner_keeps_a_resolvable_chain_explicit():
     p = system.params(y0)
     z = prob.stiffness(u, p)
     assert np.all(z > prob.opts.resolution)
-    new = continuation.planned(prob, u, p, system.evaluate(y0)[4])
+    new = planning.planned(prob, u, p, system.evaluate(y0)[4])
     assert [pl.scheme for pl in new.plan] == ["explicit", "explicit"]
     assert all(pl.steps >= 12 * zi / prob.opts.resolution for pl, zi in zip(new.plan, z))
     tight = continuation.problem(m, "stick-slip", IntegrationOptions(max_steps=20))
     system = System(tight, dict(m.values), ["Omega2"], ())
-    new = continuation.planned(tight, u, p, system.evaluate(y0)[4])
+    new = planning.planned(tight, u, p, system.evaluate(y0)[4])
     assert new.plan[0].scheme == STIFF

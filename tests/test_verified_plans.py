@@ -1,4 +1,4 @@
-"""The planner's verified plans (contin.continuation._coarsest, _calibrated).
+"""The planner's verified plans (contin.planning._coarsest, _calibrated).
 
 The tableau's error estimate overestimates a segment's error; the planner replaces the
 plan it asks for by the coarsest trial whose global error, measured by step doubling at

@@ -433,7 +433,7 @@ class Problem:
     #: kernel's extra outputs) is multiplied by before it is compared with the tolerance:
     #: the ratio of the segment's global error, measured by step doubling at every node
     #: where the planner chose its plan, to that estimate there (at most 1; None: all 1;
-    #: ``contin.continuation._calibrated``)
+    #: ``contin.planning._calibrated``)
     calibration: tuple[float, ...] | None = None
 
     def errors(self, extra: np.ndarray) -> np.ndarray:

@@ -366,7 +366,7 @@ def node_doubling_error(model: HybridModel, mode: str, opts: IntegrationOptions,
     explicit rule's stability for a fast mode that the orbit hardly excites leaves the
     states accurate but amplifies that mode in the Jacobians (the multipliers, Newton's
     method).  The planner's check of the plans its error model proposes
-    (:func:`contin.continuation.planned`)."""
+    (:func:`contin.planning.planned`)."""
     return doubling_check(model, mode, opts, plan, x0, T, p)[0]
 
 
