@@ -152,6 +152,17 @@ try:
     if out["first_fold_s"] < 60:
         out["fold_s"], f = timed(fcall)
         out["fold_ms"] = out["fold_s"] * 1e3
+        emit()
+        # where a fold's cost goes: the search upwards alone (the branch from the start to
+        # the fold, the same work at every N), without locate's look downwards as far for
+        # one nearer the start (which at N >= 2 passes the branch's smooth folds)
+        ucall = lambda: continuation.locate_fold(m, "Omega2", bounds=(start, 7.0), integration=integ)
+        ucall()
+        _fused[0] = 0
+        out["fold_up_s"], fu = timed(ucall)
+        out["fold_up_ms"] = out["fold_up_s"] * 1e3
+        out["fold_up_fused_steps"] = _fused[0]
+        out["fold_up_same"] = abs(fu.value - f.value) <= 1e-9 * (1 + abs(f.value))
     emit()
 except Exception as e:
     out["error"] = type(e).__name__ + ": " + " ".join(str(e).split())[:240]
@@ -233,12 +244,12 @@ def elements(ctx: Context) -> dict[str, Any]:
     for variant in variants:
         ok = [r for r in rows if r["variant"] == variant and "ms_per_point" in r]
         fits[variant] = {key: fit_exponent([r["N"] for r in ok if key in r], [r[key] for r in ok if key in r])
-                         for key in ("ms_per_point", "fold_ms", "build_problem_s", "first_branch_s",
+                         for key in ("ms_per_point", "fold_ms", "fold_up_ms", "build_problem_s", "first_branch_s",
                                      "kernel_ms", "rss_peak_mb", "prime_wall_s")}
         # without N = 1 (the pendulum itself: no internal mode, 12 unrolled steps a segment)
         fits[variant]["from N=2"] = {key: fit_exponent([r["N"] for r in ok if key in r and r["N"] > 1],
                                                        [r[key] for r in ok if key in r and r["N"] > 1])
-                                     for key in ("ms_per_point", "fold_ms")}
+                                     for key in ("ms_per_point", "fold_ms", "fold_up_ms")}
     return {"start": START, "max_step": ELEMENT_MAX_STEP, "points": POINTS,
             "CONTIN_COMPILE": {v: ("sync, then loaded" if v in COMPILED else "off") for v in variants},
             "rows": rows, "exponents": fits, "variants": variants}
@@ -356,6 +367,16 @@ def report(r: dict[str, Any]) -> list[str]:
             L.append(f"   {variant}: the same fit over N >= 2 (N = 1 is the pendulum: no internal mode): per branch "
                      f"point a = {fmt_a(two.get('ms_per_point'))}, per fold a = {fmt_a(two.get('fold_ms'))}"
                      + (f"; cold start (prime) a = {fmt_a(ex.get('prime_wall_s'))}" if ex.get("prime_wall_s") else ""))
+            ups = [x for x in el["rows"] if x["variant"] == variant and x.get("fold_up_ms") is not None]
+            if ups:
+                L.append(f"   {variant}: where a fold's cost goes: the search upwards alone (the branch from Omega2 = "
+                         f"{el['start']:g} to the fold) "
+                         + ", ".join(f"N={x['N']} {fmt_ms(x['fold_up_ms'])} ({x['fold_up_fused_steps']} steps, "
+                                     f"{x['fold_up_ms'] / x['fold_ms']:.0%} of the fold"
+                                     f"{'' if x.get('fold_up_same') else ', another fold'})" for x in ups)
+                         + f"; fit a = {fmt_a(ex.get('fold_up_ms'))} (N >= 2: "
+                         f"{fmt_a(two.get('fold_up_ms'))}); the rest is locate's look downwards as far, for "
+                         f"one nearer the start")
         for variant in el.get("variants", []):
             dec = decomposition([x for x in el["rows"] if x["variant"] == variant])
             if dec:

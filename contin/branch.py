@@ -71,6 +71,13 @@ class SpecialPoint:
     side : int
         For a point that ends its branch: on which side of it, in the primary
         parameter, the object exists (-1 below, +1 above, 0 unknown).
+    data : dict
+        Classification data (Lyapunov coefficient, multipliers, ...).
+    passed : tuple of SpecialPoint
+        For a point returned by :func:`contin.continuation.locate`: the other special
+        points its branch met on the way from the start to it, in order (a smooth fold
+        of the cycles, a segment vanishing, ... between the base value and the point
+        asked for).  Not stored in branch files.
     """
 
     label: str
@@ -85,6 +92,7 @@ class SpecialPoint:
     u: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     side: int = 0
     data: dict[str, Any] = dataclasses.field(default_factory=dict)
+    passed: tuple["SpecialPoint", ...] = ()
 
     @property
     def value(self) -> float:

@@ -820,6 +820,9 @@ def cmd_fold(args) -> int:
         data = getattr(point, "data", {})
         if data:                        # classification data (Lyapunov coefficient, multipliers, ...)
             d["data"] = special.plain(data)
+        # the other special points met on the way from the base value (SpecialPoint.passed)
+        d["passed"] = [{"label": o.label, "kind": o.kind, "value": float(o.value)}
+                       for o in getattr(point, "passed", ())]
         print(json.dumps(_strict(d), allow_nan=False))
         return EXIT_OK
     others = ", ".join(f"{k}={_fmt(v)}" for k, v in point.parameters.items() if k != args.param)
@@ -835,6 +838,10 @@ def cmd_fold(args) -> int:
     facts = _data_text(getattr(point, "data", {}))
     if facts:
         print(f"  data: {facts}")
+    passed = getattr(point, "passed", ())
+    if passed:
+        print("  passed on the way: " + ", ".join(
+            f"{o.label} ({o.kind}) at {args.param} = {_fmt(o.value)}" for o in passed))
     return EXIT_OK
 
 

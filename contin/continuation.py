@@ -718,8 +718,14 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
             reasons.append(f"a {lost[0].label} was found near {param}={lost[0].value:.10g} but "
                            f"its location did not converge")
         pts = [sp for sp in pts if sp.data.get("located") is not False]
-        return [sp for sp in pts if lo - 1e-12 * max(1, abs(lo)) <= sp.value
-                <= hi + 1e-12 * max(1, abs(hi))]
+        inside = [sp for sp in pts if lo - 1e-12 * max(1, abs(lo)) <= sp.value
+                  <= hi + 1e-12 * max(1, abs(hi))]
+        # each with the special points met on the way to it (SpecialPoint.passed): those
+        # before it in the branch's order
+        order = {id(o): k for k, o in enumerate(b.special)}
+        return [dataclasses.replace(sp, passed=tuple(
+            o for o in b.special if order[id(o)] < order[id(sp)] and o.index <= sp.index
+            and o.kind != "bound")) for sp in inside]
 
     upwards: SpecialPoint | None = None       # met upwards from a base where the object exists
     starts: dict = {}                         # the solution at the base, for both directions

@@ -29,7 +29,7 @@ R = reference
 OMEGA2_FOLD = 5.2262888049454          # closed form / AUTO-07p, k2 = 0 (docs: reference/model.md)
 SLIP_TIME_FOLD = 4.9167089224
 FOLD_KEYS = {"model", "convention", "param", "value", "parameters", "slip_time", "period",
-             "object", "label", "segment_times"}
+             "object", "label", "segment_times", "passed"}
 PARAMS = {"J1", "c1", "k1", "k2", "Omega2", "Tbs", "Tbd"}
 
 

@@ -306,3 +306,30 @@ def test_one_impact_branch_stops_at_its_bound_before_the_fold(model):
     assert abs(u - 0.01276) < 1e-4
     assert abs(float(b.orbit(len(b) - 1)[0][2][1, -1]) - u) < 1e-8
     assert b.stable[-1]
+
+
+def test_locate_names_the_fold_of_cycles_it_passes(model):
+    """The grazing sought from A = 1 is reached past the fold of cycles (closed form, above):
+    locate returns the grazing with the fold in SpecialPoint.passed, and the CLI prints it
+    (text and JSON); a search that meets nothing on the way passes nothing."""
+    import json
+    import subprocess
+    import sys
+    _, _, A_f, _ = _fold_reference()
+    g = continuation.locate(model, "A", label="grazing", obj="one-impact")
+    assert abs(g.value - 0.1) < 1e-10
+    assert [o.label for o in g.passed] == ["cycle-fold"], g.passed
+    f = g.passed[0]
+    assert f.kind == "smooth" and abs(f.value - A_f) < 1e-8 and f.index < g.index
+    assert f.value < g.value                  # met first on the way down from A = 1
+    # the fold itself, asked for, passes nothing
+    assert continuation.locate(model, "A", label="cycle-fold", obj="one-impact").passed == ()
+    cmd = [sys.executable, "-m", "contin", "locate", "impact", "--param", "A", "--label", "grazing",
+           "--object", "one-impact"]
+    out = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert [o["label"] for o in d["passed"]] == ["cycle-fold"]
+    assert abs(d["passed"][0]["value"] - A_f) < 1e-8 and d["passed"][0]["kind"] == "smooth"
+    text = subprocess.run(cmd, capture_output=True, text=True, timeout=300).stdout
+    assert "passed on the way: cycle-fold (smooth) at A = 0.09997075363" in text, text
