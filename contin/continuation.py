@@ -182,12 +182,15 @@ def _degenerate(system: System, ks: Sequence[int], where: str) -> str:
 
 def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[float, float]],
          opts: ContinuationOptions, end_points: bool = True,
-         growth: float = 1.5) -> tuple[System, pal.Trace]:
+         growth: float = 1.5, kept=None) -> tuple[System, pal.Trace]:
     """Trace from ``y0``; where a segment's error estimate exceeds the tolerance, rebuild
     the problem with the segments re-planned and go on from that point (``end_points``,
     ``growth``: see :func:`pseudo_arclength._trace`; a faster growth applies only while every
     segment keeps the default plan: where the integration had to be refined, the solution's
-    structure changes along the branch, and shorter steps keep each re-plan local)."""
+    structure changes along the branch, and shorter steps keep each re-plan local).
+    ``kept``: a test of the trace, for a caller that keeps it only where the test holds
+    (locate's look for a nearer point): the points traced with a coarser plan are checked
+    under the final plan (:func:`_consistent`) only then."""
     if any(pl != SegmentPlan(system.problem.opts.steps) for pl in system.problem.plan):
         growth = 1.5
     tr = pal.trace(system, y0, direction, limits, opts, end_points=end_points, growth=growth)
@@ -259,7 +262,7 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
                        rest.step)
         coarse = max(coarse, n)
         system = new
-    if coarse:
+    if coarse and (kept is None or kept(tr)):
         tr = _consistent(system, tr, coarse)
     return system, tr
 
@@ -739,12 +742,13 @@ def _locate(model, param, label, obj, bounds, options, integration) -> SpecialPo
             # a look downwards from the same solution: the branch is made only if the
             # trace meets such a point (point data is most of a short branch's cost)
             system, y0 = starts[start]
+            met = lambda tr: any(e.label == label if label else _is_default_label(e.label, e.kind)
+                                 for e in tr.events)
             final, tr = _run(system, y0, -1.0, [(stop, start)], options or _default(ContinuationOptions),
-                             end_points=False, growth=LOCATE_GROWTH)
+                             end_points=False, growth=LOCATE_GROWTH, kept=met)
             if _was_interrupted(tr):
                 raise KeyboardInterrupt(tr.stop_reason)
-            if not any(e.label == label if label else _is_default_label(e.label, e.kind)
-                       for e in tr.events):
+            if not met(tr):
                 continue
             b = _make_branch(final, tr)
             found.extend(wanted(b)[:1])
