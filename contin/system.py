@@ -24,6 +24,9 @@ from .problems.base import Monitor, Problem
 #: only where the previous did not converge: short-circuited); a step that needs more goes
 #: on with Python iterations from there.
 CORRECTOR_ITERATIONS = 4
+#: Most chord iterations fused into one step (System.step); more go on as Python's Newton
+#: iterations
+CHORD_ITERATIONS = 12
 
 
 class _Buffered:
@@ -95,6 +98,10 @@ class System:
         self._kernel = ev
         self._n_active = len(self.active)
         self._stepper: _Buffered | None = None
+        #: residual evaluations of the chord corrector (``evaluations`` counts the kernel's)
+        self.residuals = 0
+        # the last four (y's bytes, G_y at y), for the chord corrector
+        self._jac: list[tuple[bytes, np.ndarray]] = []
         self._no_bend = np.zeros(self.dim)
         #: the curvature over the last fused step (set by :meth:`step`)
         self.last_bend = self._no_bend
@@ -147,14 +154,24 @@ class System:
         """One pseudo-arclength step from the point ``y`` with unit tangent ``t`` (scaled
         unknowns) and step ``ds``, in one call of one CasADi function: the prediction
         ``y + (ds t + ds^2 bend / 2) s`` (``bend``: the branch's curvature vector, scaled and
-        normal to ``t``, or zero: :func:`pseudo_arclength.predicted`); up to
-        ``CORRECTOR_ITERATIONS`` Newton iterations on
-        ``[G(z); t.(z - y_pred)/s] = 0`` (no more than ``max_iter``), each after the first
-        only where the test of
-        :func:`pseudo_arclength._iterate` (the scaled update, or Deuflhard's estimate of
-        the error left after it, below ``tol`` relative) has not yet been met; the new unit
-        tangent (from the last Jacobian, oriented along ``t``), the tangent's turn and the
-        corrector's distance from the prediction.
+        normal to ``t``, or zero: :func:`pseudo_arclength.predicted`); corrector
+        iterations on ``[G(z); t.(z - y_pred)/s] = 0``, each after the first only where the
+        test of :func:`pseudo_arclength._iterate` (the scaled update, or Deuflhard's
+        estimate of the error left after it, below ``tol`` relative) has not yet been met;
+        the new unit tangent, the tangent's turn and the corrector's distance from the
+        prediction.
+
+        The corrector is Newton's method (up to ``CORRECTOR_ITERATIONS``, no more than
+        ``max_iter``; the tangent and monitors from the last Jacobian), or, where the
+        problem has a residual much cheaper than its kernel (:meth:`Problem.residual`, a
+        composed kernel), the chord method: the bordered Jacobian at ``y`` (known from the
+        step that reached ``y``) for every iteration, residuals only, up to
+        ``CHORD_ITERATIONS`` (no more than ``2 max_iter``), then one kernel evaluation at
+        the solution for its tangent and monitors (exact there).  The iterations reported
+        (which the step control and ``max_iter`` read) are those Newton's method would have
+        taken, estimated from the chord's first update and contraction; a chord that does
+        not contract (or has used its iterations) leaves the step to Python's Newton
+        iterations from its last iterate (``state`` 0).
 
         Returns ``(z, iterations, t_new, turn, moved, M, X, state, last, zmax)``: ``state``
         is 1 where the iterations converged, 0 where they did not (``z`` is then the last
@@ -164,26 +181,59 @@ class System:
         if self._stepper is None:
             # one per problem and free-parameter set (building it costs more than a step)
             cache = self.problem._steppers
-            key = (tuple(self.free_idx), tuple(self.pinned), len(self.p))
+            key = ("step", tuple(self.free_idx), tuple(self.pinned), len(self.p))
             if key not in cache:
-                cache[key] = _Buffered(self._step_function(CORRECTOR_ITERATIONS))
+                residual = self.problem.residual(tuple(self.free_idx), tuple(self.pinned))
+                cache[key] = (_Buffered(self._step_function(CORRECTOR_ITERATIONS)) if residual is None
+                              else (_Buffered(self._chord_function(residual, CHORD_ITERATIONS))))
+                cache[key].chord = residual is not None
             self._stepper = cache[key]
+        chord = self._stepper.chord
+        c = self._no_bend if bend is None else bend
         try:
-            c = self._no_bend if bend is None else bend
-            out = self._stepper(y, t, ds, c, self.scale, self.p, tol, max_iter)
+            if chord:
+                out = self._stepper(y, t, ds, c, self.scale, self.p, tol, 2 * max_iter,
+                                    self._jacobian_at(y).ravel(order="F"))
+            else:
+                out = self._stepper(y, t, ds, c, self.scale, self.p, tol, max_iter)
         except RuntimeError:            # a singular bordered matrix: Python's iterations decide
             return (y, 0, t, 0.0, 0.0, None, None, -1, np.inf, np.inf)
         head = out[:6].tolist()
         it = int(head[1])
-        self.evaluations += it
-        d, m = self.dim, self._n_active
+        d, m, n = self.dim, self._n_active, self.n_eq
         o = 6 + 2 * d
+        end = len(out) - d
         state = 1 if head[0] > 0 else (0 if head[0] == 0 else -1)
+        if chord:
+            self.residuals += it
+            self.evaluations += 1
+            # the Jacobian at z, for the next step's chord (from z, where it is accepted)
+            J = out[end - 1 - n * d:end - 1]
+            self._keep_jacobian(out[6:6 + d], J.reshape((n, d), order="F"))
+            # in Newton's units (see _chord_function); a step not converged has used its
+            # share of max_iter
+            it = int(out[end - 1]) if state == 1 else min(max_iter - 1, (it + 1) // 2)
+            end -= n * d + 1
+        else:
+            self.evaluations += it
         # the branch's curvature over this step (pseudo_arclength.curvature, computed in
         # the step function): the next step's bend
         self.last_bend = out[len(out) - d:]
         return (out[6:6 + d], it, out[6 + d:o], head[3], head[4], out[o:o + m],
-                out[o + m:len(out) - d], state, head[5], head[2])
+                out[o + m:end], state, head[5], head[2])
+
+    def _jacobian_at(self, y: np.ndarray) -> np.ndarray:
+        """``G_y`` at ``y``: the one that one of the last four kernel evaluations or chord steps
+        left there (a step refused is retried from the same ``y``), or a kernel evaluation."""
+        key = y.tobytes()
+        for k, J in self._jac:
+            if k == key:
+                return J
+        self.evaluate(y)
+        return self._jac[-1][1]
+
+    def _keep_jacobian(self, y: np.ndarray, J: np.ndarray) -> None:
+        self._jac = (self._jac + [(np.asarray(y, float).tobytes(), J)])[-4:]
 
     def _iteration_function(self) -> ca.Function:
         """``(z, y_pred, t, s, p) -> [z_new; |dz/s|_inf; kernel(z)]``: one Newton iteration on
@@ -255,6 +305,103 @@ class System:
         return ca.Function("step", [y, t, ds, c, s, p, tol, kmax],
                            [ca.densify(ca.vertcat(state, count, zmax, body, extra, bend))])
 
+    def _chord_function(self, residual: ca.Function, iterations: int) -> ca.Function:
+        """The fused step of :meth:`step` with the chord corrector: ``(y, t, ds, c, s, p,
+        tol, max_iter, J) -> `` the outputs of :meth:`_step_function` with ``vec(G_y)`` at
+        the solution before the curvature."""
+        d, n, n_u = self.dim, self.n_eq, self.n_u
+        y, t, c, s = (ca.MX.sym(name, d) for name in ("y", "t", "c", "s"))
+        ds, tol, kmax = ca.MX.sym("ds"), ca.MX.sym("tol"), ca.MX.sym("max_iter")
+        p = ca.MX.sym("p", len(self.p))
+        Jy = ca.MX.sym("J", n, d)
+        y_pred = y + (ds * t + 0.5 * ds * ds * c) * s
+        slot = {i: j for j, i in enumerate(self.free_idx)}
+        with_free = lambda z, p: ca.vertcat(*[z[n_u + slot[i]] if i in slot else p[i]
+                                              for i in range(len(self.p))])
+        R = lambda z, p: residual(z[:n_u], with_free(z, p))
+        # one iteration: (v = [z; |dz/s|_inf; r(z); vec(A)], y_pred, t, s, p) -> v_new, with
+        # Broyden's update of the bordered matrix A (in scaled unknowns: the secant
+        # condition along the update, nothing changed across it)
+        vs = [ca.MX.sym("v", 2 * d + 1 + d * d), *(ca.MX.sym(nm, d) for nm in ("y_pred", "t", "s")),
+              ca.MX.sym("p", len(self.p))]
+        v, yp, ts, ss, ps = vs
+        z, r, A = v[:d], v[d + 1:2 * d + 1], ca.reshape(v[2 * d + 1:], d, d)
+        dz = -ca.solve(A, r, "qr")
+        z1 = z + dz
+        r1 = ca.vertcat(R(z1, ps), ca.dot(ts, (z1 - yp) / ss))
+        w = dz / ss
+        A1 = A + ca.mtimes(r1, (w / ss).T) / ca.fmax(ca.dot(w, w), 1e-300)
+        again = ca.Function("again", vs, [ca.vertcat(z1, ca.mmax(ca.fabs(w)), r1, ca.vec(A1))])
+        keep = ca.Function("keep", vs, [v])
+        choose = ca.Function.if_else("next_iteration", keep, again)
+        # the start: the Jacobian at y, updated along the prediction (where the branch's
+        # curvature changes it most), and the residual there
+        Ay = ca.vertcat(Jy, (t / s).T)
+        r0 = ca.vertcat(R(y_pred, p), 0)
+        w0 = (y_pred - y) / s
+        A0 = Ay + ca.mtimes(r0 - ca.mtimes(Ay, y_pred - y) * ca.vertcat(ca.DM.ones(n), 0),
+                            (w0 / s).T) / ca.fmax(ca.dot(w0, w0), 1e-300)
+        v = again(ca.vertcat(y_pred, 0, r0, ca.vec(A0)), y_pred, t, s, p)
+        bound = lambda z: tol * (1 + ca.mmax(ca.fabs(z / s)))
+        conv = v[d] <= bound(v[:d])
+        failed = ca.MX(0)
+        count = ca.MX(1)
+        first, second = v[d], None
+        for _ in range(iterations - 1):
+            prev = v[d]
+            stop = ca.logic_or(ca.logic_or(conv, failed), count >= kmax)
+            v = choose(stop, v, y_pred, t, s, p)
+            st = v[d]
+            theta = st / prev
+            done = ca.logic_or(st <= bound(v[:d]), ca.logic_and(
+                theta < 0.5, theta / (1 - theta) * st <= bound(v[:d])))
+            fresh = ca.logic_not(stop)
+            count = count + fresh
+            conv = ca.logic_or(conv, ca.logic_and(fresh, done))
+            # not contracting: Newton's iterations (Python) from here
+            failed = ca.logic_or(failed, ca.logic_and(fresh, ca.logic_and(
+                ca.logic_not(done), theta >= 0.9)))
+            if second is None:
+                second = st
+        z, last = v[:d], v[d]
+        # the iterations Newton's method would have taken (what the step control reads):
+        # its errors e_{k+1} = kappa e_k^2 from the prediction's (the first update), with
+        # kappa from the chord's contraction, theta = kappa |z - y| (scaled)
+        kappa = second / ca.fmax(first, 1e-300) / ca.fmax(2 * ca.mmax(ca.fabs((z - y) / s)), 1e-300)
+        # (with the test of the iterations: the update below the bound, or Deuflhard's
+        # estimate of the error left after it; measured on the lumped chain, N = 4: the
+        # count Newton's method took in 22 of 24 steps, one more in the others)
+        e, pe, newton, going = first, ca.MX(0), ca.MX(1), ca.MX(1)
+        for k in range(CORRECTOR_ITERATIONS + 4):
+            theta = e / ca.fmax(pe, 1e-300)
+            met = ca.logic_or(e <= bound(z), ca.logic_and(
+                k > 0, ca.logic_and(theta < 0.5, theta / (1 - theta) * e <= bound(z))))
+            going = ca.logic_and(going, ca.logic_not(met))
+            newton = newton + going
+            pe = ca.if_else(going, e, pe)
+            e = ca.if_else(going, kappa * e * e, e)
+        newton = ca.if_else(count > 1, newton, 1)
+        out = ca.densify(self._kernel_fn(z[:n_u], with_free(z, p)))
+        J = ca.reshape(out[n: n + n * d], n, d)
+        A = ca.vertcat(J * ca.repmat(s.T, n, 1), t.T)
+        tn = ca.solve(A, ca.vertcat(ca.DM.zeros(n), 1.0), "qr")
+        tn = tn / ca.norm_2(tn)
+        turn = ca.acos(ca.fmax(-1.0, ca.fmin(1.0, ca.dot(tn, t))))
+        moved = ca.norm_2((z - y_pred) / s)
+        m = self._n_active
+        o = n + n * d
+        rest = out[o:o + m] if m else ca.MX(0, 1)
+        extra = out[o + m + m * d:]
+        body = ca.vertcat(turn, moved, last, z, tn, rest)
+        finite = ca.sum1(ca.fabs(body)) < ca.inf
+        state = ca.if_else(finite, ca.if_else(conv, 1, 0), -1)
+        zmax = ca.mmax(ca.fabs(z / s))
+        dt = (tn - t) / ca.if_else(ds > 0, ds, 1)
+        bend = ca.if_else(ds > 0, dt - ca.dot(dt, tn) * tn, ca.DM.zeros(d))
+        return ca.Function("chord_step", [y, t, ds, c, s, p, tol, kmax, Jy],
+                           [ca.densify(ca.vertcat(state, count, zmax, body, extra,
+                                                  ca.vec(J), newton, bend))])
+
     def defect(self, y: np.ndarray) -> float:
         """How far ``y`` is from a solution, as the size of the smallest Newton update that
         would correct it (relative to ``1 + |y|``): meaningful also where the residual is
@@ -267,7 +414,9 @@ class System:
         ``X`` holds the problem's extra outputs (segment error estimates and watch values,
         see :meth:`Problem.errors` and :meth:`Problem.watch_minima`)."""
         self.evaluations += 1
-        return self._split(self._kernel(y[: self.n_u], self.params(y)))
+        parts = self._split(self._kernel(y[: self.n_u], self.params(y)))
+        self._keep_jacobian(y, np.array(parts[1]))
+        return parts
 
 
 def newton_defect(G: np.ndarray, J: np.ndarray, y: np.ndarray) -> float:

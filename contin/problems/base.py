@@ -16,6 +16,7 @@ data that is evaluated once per accepted point, in batch.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from typing import Mapping, Sequence
 
 import casadi as ca
@@ -411,6 +412,41 @@ class Problem:
         ng = G.shape[0]
         out = ca.vertcat(Gm[:ng], ca.vec(J[:ng, :]), Gm[ng:], ca.vec(J[ng:, :]), Xm)
         return ca.Function(name, [U, P], [out])
+
+    def residual(self, free: tuple[int, ...], pinned: tuple[int, ...] = ()) -> ca.Function | None:
+        """``(u, p) -> G`` (the first rows of :meth:`kernel`'s output, no derivatives) for a
+        problem whose kernel is composed (:meth:`_composed_kernel`), else None.  Its flows
+        are the same steps without their sensitivities (one compiled step function
+        ``mapaccum``'d per flow): the same numbers as the kernel's ``G``, at a fraction of
+        its cost (1/7 at 4 states, 1/16 at 16, measured in the virtual machine), for the
+        chord corrector (:meth:`contin.system.System.step`)."""
+        key = ("residual", tuple(free), tuple(pinned))
+        if key in self._kernels:
+            return self._kernels[key]
+        if not (self.stepwise and self.kernel(free, pinned).is_a("MXFunction") and self._twin):
+            self._kernels[key] = None
+            return None
+        u, flows, F, M, _ = self._twin
+        p = self._built.psym
+        G, _ = _rows(F, M, pinned, [])
+        used = [fl for fl in flows if ca.depends_on(G, ca.vertcat(ca.vec(fl.Z), ca.vec(fl.E)))]
+        zs = [a for fl in used for a in (fl.Z, fl.E)]
+        values = ca.Function("residual_direct", [u, p, *zs], [G])
+        starts = ca.Function("residual_starts", [u, p], [a for fl in used for a in (fl.x0, fl.h)])
+        U, P = ca.MX.sym("u", u.shape[0]), ca.MX.sym("p", p.shape[0])
+        st = starts(U, P) if used else []
+        st = [st] if not isinstance(st, (list, tuple)) else st
+        nodes = []
+        for k, fl in enumerate(used):
+            content = hashlib.sha256(fl.step.serialize().encode()).hexdigest()
+            step = compiled.cached(fl.step, "flow-step", content, name=f"flowstep_{content[:8]}")
+            w = ca.DM.ones(1, fl.steps) if fl.weights is None else ca.DM(fl.weights).T
+            X, E = step.mapaccum(f"residual_flow{k}", fl.steps, [0], [0])(
+                st[2 * k], st[2 * k + 1] * w, ca.repmat(P, 1, fl.steps))
+            nodes += [X, E]
+        name = "residual_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
+        self._kernels[key] = ca.Function(name, [U, P], [ca.densify(values(U, P, *nodes))])
+        return self._kernels[key]
 
     def second_derivatives(self, free: tuple[int, ...]) -> ca.Function:
         """``(u, p) -> H`` with ``H[i, j*d + k] = d2 F_i / dy_j dy_k``, ``y = [u, p[free]]``,

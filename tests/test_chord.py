@@ -1,0 +1,131 @@
+"""The chord corrector of composed kernels (contin.system.System.step, Problem.residual).
+
+Where a problem's kernel is composed (its flows stepwise: the lumped drill-string from
+N = 2), a step's corrector iterates with the bordered Jacobian of the point it starts from
+and residuals only, then evaluates the kernel once at the solution.  Checked here: the
+residual is the kernel's, bit for bit; a step costs one kernel evaluation; the points and
+the fold are the ones Newton's method gives (the residual's equations are the same) and
+are checked against scipy (DOP853 at rtol 1e-13 on the chain's right-hand side written in
+tests/test_lumped.py); the step control reads about Newton's iteration counts (the same
+number of steps over the same stretch of branch).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from contin import continuation
+from contin import system as system_mod
+from contin.models import lumped_drillstring
+from contin.options import ContinuationOptions
+from contin.problems import Problem
+
+from test_lumped import chain_rhs
+
+N = 4
+
+
+@pytest.fixture(scope="module")
+def chain():
+    return lumped_drillstring.model(N=N, Omega2=3.0)
+
+
+def _newton_only(monkeypatch):
+    """The engine with the chord corrector off (every problem without a residual)."""
+    monkeypatch.setattr(Problem, "residual", lambda self, free, pinned=(): None)
+
+
+def test_residual_is_the_kernels(chain):
+    b = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 3.01)
+    prob = b._problem
+    free = (chain.index("Omega2"),)
+    R = prob.residual(free)
+    assert R is not None, "the lumped chain's kernel is composed"
+    u, p = np.asarray(b.U[-1]), chain.pvec(dict(chain.values, Omega2=b.values()[-1]))
+    K = np.asarray(prob.kernel(free)(u, p)).ravel()
+    r = np.asarray(R(u, p)).ravel()
+    assert np.array_equal(r, K[: r.size])
+    # the pendulum's kernel is one unrolled function: no residual, Newton's method
+    pend = lumped_drillstring.model(N=1, Omega2=3.0)
+    assert continuation.problem(pend, "stick-slip").residual(free) is None
+
+
+def test_a_step_costs_one_kernel_evaluation(chain, monkeypatch):
+    counts = {"steps": 0, "kernel": 0, "residual": 0}
+    plain = system_mod.System.step
+
+    def step(self, *a, **k):
+        e0, r0 = self.evaluations, self.residuals
+        out = plain(self, *a, **k)
+        counts["steps"] += 1
+        counts["kernel"] += self.evaluations - e0
+        counts["residual"] += self.residuals - r0
+        return out
+    monkeypatch.setattr(system_mod.System, "step", step)
+    opts = ContinuationOptions(max_step=0.04, max_points=12)
+    b = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 7.0, options=opts)
+    assert len(b) == 12
+    assert counts["steps"] >= 11 and counts["kernel"] == counts["steps"], counts
+    assert counts["residual"] >= 2 * counts["steps"], counts
+
+
+def test_chord_points_and_fold_against_newton_and_scipy(chain, monkeypatch):
+    opts = ContinuationOptions(max_step=0.04, max_points=12)
+    b = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 7.0, options=opts)
+    f = continuation.locate_fold(chain, "Omega2")
+    with monkeypatch.context() as mp:
+        _newton_only(mp)
+        continuation._PROBLEMS.clear()      # fresh problems: their steppers are built anew
+        bn = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 7.0, options=opts)
+        fn = continuation.locate_fold(chain, "Omega2")
+    continuation._PROBLEMS.clear()
+    # the same equations solved to the same tolerance: the same points (the step control
+    # read the same counts here) and the same fold
+    assert len(b) == len(bn)
+    assert np.allclose(b.values(), bn.values(), rtol=0, atol=1e-8)
+    assert abs(f.value - fn.value) < 1e-10, (f.value, fn.value)
+    assert abs(f.value - 4.7277157467) < 1e-9
+    # the last point is a cycle under scipy: slip to the bit's stop, stick back to the start
+    prob = b._problem
+    v = dict(chain.values, Omega2=float(b.values()[-1]))
+    u = np.asarray(b.U[-1])
+    n = 2 * N
+    kw = dict(method="DOP853", rtol=1e-13, atol=1e-13)
+    j0, j1 = prob.segment_time_index
+    x0 = u[j0 - n: j0]
+    slip = solve_ivp(chain_rhs(v, N, False), (0.0, u[j0]), x0, **kw).y[:, -1]
+    assert abs(slip[n - 1]) <= 1e-10
+    slip[n - 1] = 0.0
+    back = solve_ivp(chain_rhs(v, N, True), (0.0, u[j1]), slip, **kw).y[:, -1]
+    assert np.max(np.abs(back - x0)) <= 1e-10 * (1 + np.max(np.abs(x0)))
+    # the fold: the slip arc from the located start ends with the bit's speed and
+    # acceleration zero (a tangential arrival)
+    vf = dict(chain.values, Omega2=f.value)
+    uf = np.asarray(f.u)
+    rhs = chain_rhs(vf, N, False)
+    end = solve_ivp(rhs, (0.0, uf[j0]), uf[j0 - n: j0], **kw).y[:, -1]
+    assert abs(end[n - 1]) < 1e-9 and abs(rhs(0.0, end)[n - 1]) < 1e-6
+
+
+def test_step_control_reads_about_newtons_counts(chain, monkeypatch):
+    """The chord's iterations are reported as the count Newton's method would take
+    (estimated from the chord's contraction): over the fold search, the step control takes
+    about as many steps as with Newton's method."""
+    steps = {}
+    for name in ("chord", "newton"):
+        seen = [0]
+        plain = system_mod.System.step
+
+        def step(self, *a, seen=seen, plain=plain, **k):
+            seen[0] += 1
+            return plain(self, *a, **k)
+        with monkeypatch.context() as mp:
+            if name == "newton":
+                _newton_only(mp)
+            mp.setattr(system_mod.System, "step", step)
+            continuation._PROBLEMS.clear()
+            continuation.locate_fold(chain, "Omega2")
+        steps[name] = seen[0]
+    continuation._PROBLEMS.clear()
+    assert abs(steps["chord"] - steps["newton"]) <= 0.1 * steps["newton"], steps
