@@ -252,7 +252,7 @@ class System:
                            [ca.vertcat(z + dz, ca.mmax(ca.fabs(dz / s)), out)])
 
     def _step_function(self, iterations: int) -> ca.Function:
-        d, n = self.dim, self.n_eq
+        d = self.dim
         y, t, c, s = (ca.MX.sym(name, d) for name in ("y", "t", "c", "s"))
         ds, tol, kmax = ca.MX.sym("ds"), ca.MX.sym("tol"), ca.MX.sym("max_iter")
         p = ca.MX.sym("p", len(self.p))
@@ -281,6 +281,16 @@ class System:
             count = count + ca.logic_not(stop)
             conv = ca.logic_or(conv, ca.logic_and(ca.logic_not(stop), done))
         z, last, out = v[:d], v[d], v[d + 1:]
+        head, extra, _, bend = self._step_outputs(z, last, out, conv, count, y_pred, t, s, ds)
+        return ca.Function("step", [y, t, ds, c, s, p, tol, kmax],
+                           [ca.densify(ca.vertcat(head, extra, bend))])
+
+    def _step_outputs(self, z, last, out, conv, count, y_pred, t, s, ds):
+        """What a fused step returns, from its solution ``z`` (``last``: the size of its
+        last update, ``conv``: whether it converged, ``count``: its iterations) and the
+        kernel's output ``out`` there: ``(head, extra, J, bend)`` with ``head = [state;
+        count; zmax; turn; moved; last; z; t_new; monitors]`` (see :meth:`step`)."""
+        d, n = self.dim, self.n_eq
         J = ca.reshape(out[n: n + n * d], n, d)
         # the unit null vector of J (scaled), the last row fixing its component along t
         A = ca.vertcat(J * ca.repmat(s.T, n, 1), t.T)
@@ -302,8 +312,7 @@ class System:
         # the curvature over the step, normal to the new tangent (0 for a step of length 0)
         dt = (tn - t) / ca.if_else(ds > 0, ds, 1)
         bend = ca.if_else(ds > 0, dt - ca.dot(dt, tn) * tn, ca.DM.zeros(d))
-        return ca.Function("step", [y, t, ds, c, s, p, tol, kmax],
-                           [ca.densify(ca.vertcat(state, count, zmax, body, extra, bend))])
+        return ca.vertcat(state, count, zmax, body), extra, J, bend
 
     def _chord_function(self, residual: ca.Function, iterations: int) -> ca.Function:
         """The fused step of :meth:`step` with the chord corrector: ``(y, t, ds, c, s, p,
@@ -382,25 +391,9 @@ class System:
             e = ca.if_else(going, kappa * e * e, e)
         newton = ca.if_else(count > 1, newton, 1)
         out = ca.densify(self._kernel_fn(z[:n_u], with_free(z, p)))
-        J = ca.reshape(out[n: n + n * d], n, d)
-        A = ca.vertcat(J * ca.repmat(s.T, n, 1), t.T)
-        tn = ca.solve(A, ca.vertcat(ca.DM.zeros(n), 1.0), "qr")
-        tn = tn / ca.norm_2(tn)
-        turn = ca.acos(ca.fmax(-1.0, ca.fmin(1.0, ca.dot(tn, t))))
-        moved = ca.norm_2((z - y_pred) / s)
-        m = self._n_active
-        o = n + n * d
-        rest = out[o:o + m] if m else ca.MX(0, 1)
-        extra = out[o + m + m * d:]
-        body = ca.vertcat(turn, moved, last, z, tn, rest)
-        finite = ca.sum1(ca.fabs(body)) < ca.inf
-        state = ca.if_else(finite, ca.if_else(conv, 1, 0), -1)
-        zmax = ca.mmax(ca.fabs(z / s))
-        dt = (tn - t) / ca.if_else(ds > 0, ds, 1)
-        bend = ca.if_else(ds > 0, dt - ca.dot(dt, tn) * tn, ca.DM.zeros(d))
+        head, extra, J, bend = self._step_outputs(z, last, out, conv, count, y_pred, t, s, ds)
         return ca.Function("chord_step", [y, t, ds, c, s, p, tol, kmax, Jy],
-                           [ca.densify(ca.vertcat(state, count, zmax, body, extra,
-                                                  ca.vec(J), newton, bend))])
+                           [ca.densify(ca.vertcat(head, extra, ca.vec(J), newton, bend))])
 
     def defect(self, y: np.ndarray) -> float:
         """How far ``y`` is from a solution, as the size of the smallest Newton update that
