@@ -189,6 +189,7 @@ class Problem:
         # instance of an identical model, whose symbols differ)
         self._u, self._p, self._F, self._M = u, p, F, M
         self._kernels: dict[tuple, ca.Function] = {}
+        self._residuals: dict[tuple, ca.Function | None] = {}     # Problem.residual's
         # a flow built stepwise (flow.IntegrationOptions.form): the kernel composes the
         # lifted flows with mapaccum (see kernel)
         self.stepwise = any(g.name().startswith("step_") for g in
@@ -420,11 +421,11 @@ class Problem:
         ``mapaccum``'d per flow): the same numbers as the kernel's ``G``, at a fraction of
         its cost (1/7 at 4 states, 1/16 at 16, measured in the virtual machine), for the
         chord corrector (:meth:`contin.system.System.step`)."""
-        key = ("residual", tuple(free), tuple(pinned))
-        if key in self._kernels:
-            return self._kernels[key]
+        key = (tuple(free), tuple(pinned))
+        if key in self._residuals:
+            return self._residuals[key]
         if not (self.stepwise and self.kernel(free, pinned).is_a("MXFunction") and self._twin):
-            self._kernels[key] = None
+            self._residuals[key] = None
             return None
         u, flows, F, M, _ = self._twin
         p = self._built.psym
@@ -445,8 +446,8 @@ class Problem:
                 st[2 * k], st[2 * k + 1] * w, ca.repmat(P, 1, fl.steps))
             nodes += [X, E]
         name = "residual_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
-        self._kernels[key] = ca.Function(name, [U, P], [ca.densify(values(U, P, *nodes))])
-        return self._kernels[key]
+        self._residuals[key] = ca.Function(name, [U, P], [ca.densify(values(U, P, *nodes))])
+        return self._residuals[key]
 
     def second_derivatives(self, free: tuple[int, ...]) -> ca.Function:
         """``(u, p) -> H`` with ``H[i, j*d + k] = d2 F_i / dy_j dy_k``, ``y = [u, p[free]]``,
