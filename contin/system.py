@@ -408,7 +408,8 @@ class System:
         see :meth:`Problem.errors` and :meth:`Problem.watch_minima`)."""
         self.evaluations += 1
         parts = self._split(self._kernel(y[: self.n_u], self.params(y)))
-        self._keep_jacobian(y, np.array(parts[1]))
+        if self.problem.stepwise:       # only a composed kernel's steps use it (the chord)
+            self._keep_jacobian(y, np.array(parts[1]))
         return parts
 
 
