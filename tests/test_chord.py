@@ -129,3 +129,30 @@ def test_step_control_reads_about_newtons_counts(chain, monkeypatch):
         steps[name] = seen[0]
     continuation._PROBLEMS.clear()
     assert abs(steps["chord"] - steps["newton"]) <= 0.1 * steps["newton"], steps
+
+
+def test_fold_curve_with_the_chord(monkeypatch):
+    """A curve pins a monitor (the tangency) as an equation: the residual carries it.  The
+    fold curve of the N = 2 chain in k2 is Newton's, and its last point is a tangential
+    arrival under scipy (with the chain's cubic stiffness)."""
+    n2 = lumped_drillstring.model(N=2)
+    opts = ContinuationOptions(max_step=0.1)
+    f = continuation.locate_fold(n2, "Omega2")
+    c = continuation.fold_curve(n2, f, "k2", bounds=(0.0, 0.3), options=opts)
+    # the curve was traced with the chord (its problem's fused step is a chord step)
+    assert any(getattr(s, "chord", False) for s in c._problem._steppers.values())
+    with monkeypatch.context() as mp:
+        _newton_only(mp)
+        continuation._PROBLEMS.clear()
+        fn = continuation.locate_fold(n2, "Omega2")
+        cn = continuation.fold_curve(n2, fn, "k2", bounds=(0.0, 0.3), options=opts)
+    continuation._PROBLEMS.clear()
+    assert len(c) == len(cn) and abs(c.values("k2")[-1] - 0.3) < 1e-12
+    assert abs(c.values("Omega2")[-1] - cn.values("Omega2")[-1]) < 1e-10
+    v = dict(n2.values, k2=0.3, Omega2=float(c.values("Omega2")[-1]))
+    u = np.asarray(c.U[-1])
+    j0 = c._problem.segment_time_index[0]
+    rhs = chain_rhs(v, 2, False)
+    end = solve_ivp(rhs, (0.0, u[j0]), u[j0 - 4: j0], method="DOP853", rtol=1e-13,
+                    atol=1e-13).y[:, -1]
+    assert abs(end[3]) < 1e-9 and abs(rhs(0.0, end)[3]) < 1e-6, (end[3], rhs(0.0, end)[3])
