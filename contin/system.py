@@ -165,7 +165,8 @@ class System:
         ``max_iter``; the tangent and monitors from the last Jacobian), or, where the
         problem has a residual much cheaper than its kernel (:meth:`Problem.residual`, a
         composed kernel), the chord method: the bordered Jacobian at ``y`` (known from the
-        step that reached ``y``) for every iteration, residuals only, up to
+        step that reached ``y``), corrected by Broyden's rank-one updates along the
+        prediction and along each update, residuals only, up to
         ``CHORD_ITERATIONS`` (no more than ``2 max_iter``), then one kernel evaluation at
         the solution for its tangent and monitors (exact there).  The iterations reported
         (which the step control and ``max_iter`` read) are those Newton's method would have
