@@ -237,9 +237,10 @@ class Branch:
         self.P = np.asarray(P, float).reshape(-1, len(parameter_names))
         self.U = _rows(np.asarray(U, float), len(self.P))
         # the summaries, stability and multipliers of every point: given, or computed on
-        # first use by ``pointdata(rows)`` -> (summaries, stable, multipliers) of those rows
-        # (all rows for None), so that a caller who reads only the special points (locate)
-        # does not pay for the point data of the whole branch
+        # first use by ``pointdata(rows, stability=True)`` -> (summaries, stable,
+        # multipliers) of those rows (all rows for None; without stability, the summaries
+        # alone), so that a caller who reads only the special points (locate) does not pay
+        # for the point data of the whole branch
         self._pointdata = pointdata
         self._summaries: dict[str, np.ndarray] | None = None
         self._stable: np.ndarray | None = None
@@ -430,8 +431,9 @@ class Branch:
 
     def point_summary(self, i: int) -> dict[str, float]:
         if self._pointdata is not None:
-            # one point's data (the same numbers as the whole branch's, computed alone)
-            summaries = self._pointdata([i])[0]
+            # one point's summaries (the same numbers as the whole branch's, computed alone,
+            # without the stability the flows' derivatives would cost)
+            summaries = self._pointdata([i], False)[0]
             return {k: float(v[0]) for k, v in summaries.items()}
         return {k: float(v[i]) for k, v in self.summaries.items()}
 

@@ -411,10 +411,11 @@ def _dense_minima(prob: Problem, U: np.ndarray, P: np.ndarray) -> np.ndarray:
     return np.concatenate(out)
 
 
-def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
-                rows=None) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray, rows=None,
+                stability: bool = True) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """Summaries (segment times, error estimates, observables' extrema and start values),
-    stability and multipliers of the points ``rows`` (default: all) of ``U``, ``P``."""
+    stability and multipliers of the points ``rows`` (default: all) of ``U``, ``P``; without
+    ``stability``, the summaries alone (stability and multipliers None)."""
     with _LOCK:
         if rows is not None:
             U, P = U[rows], P[rows]
@@ -423,7 +424,8 @@ def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
         hi, lo, start, stable, M, E = [], [], [], [], [], []
         # point data in blocks, so that memory does not grow with the samples of long branches
         for a in range(0, npts, 4 * CHUNK):
-            X, t, G, Gd, S, H, Ek = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK])
+            X, t, G, Gd, S, H, Ek = prob.batch_pointdata(U[a:a + 4 * CHUNK], P[a:a + 4 * CHUNK],
+                                                         stability)
             n = min(npts - a, 4 * CHUNK)
             ncol = X.shape[1] // n
             nS = S.shape[1] // n
@@ -438,12 +440,13 @@ def _point_data(prob: Problem, U: np.ndarray, P: np.ndarray,
             hi.append(h)
             lo.append(l)
             start.append(G3[:, :, 0])
-            st, mu = prob.stabilities(S.reshape(S.shape[0], n, nS).transpose(1, 0, 2))
-            stable.append(st)
-            M.append(mu)
+            if stability:
+                st, mu = prob.stabilities(S.reshape(S.shape[0], n, nS).transpose(1, 0, 2))
+                stable.append(st)
+                M.append(mu)
             E.append(Ek.reshape(Ek.shape[0], n))
         hi, lo, start = np.hstack(hi), np.hstack(lo), np.hstack(start)
-        stable, M = np.concatenate(stable), np.vstack(M)
+        stable, M = (np.concatenate(stable), np.vstack(M)) if stability else (None, None)
         E = np.hstack(E)
         summaries = dict(prob.scalar_columns(U))
         calib = prob.calibration or (1.0,) * len(prob.segment_labels)
@@ -504,7 +507,8 @@ def _make_branch(system: System, tr: pal.Trace, seed: int = 0) -> Branch:
     if keep > first:
         # the summaries, stability and multipliers are computed on first use (only the
         # special points' summaries now): Branch.summaries, .stable, .multipliers
-        lazy, data = (lambda rows: _point_data(prob, Uk, Pk, rows)), (None, None, None)
+        lazy, data = (lambda rows, stability=True: _point_data(prob, Uk, Pk, rows, stability)), \
+            (None, None, None)
     else:
         summaries, stable, M = _point_data(prob, U, P)
         lazy, data = None, ({k: v[sl] for k, v in summaries.items()}, stable[sl], M[sl])

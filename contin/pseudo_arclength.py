@@ -464,6 +464,14 @@ TURN_AIM = 0.7
 TURN_AT_EVENT = 1e-3
 
 
+#: How far from the prediction (a fraction of the step) the last iterate of a chord that
+#: stopped contracting may lie for Newton's iterations to go on from it; beyond, the step is
+#: halved first.  Measured on the lumped chain's fold searches (N = 2 to 16, 18 such steps):
+#: the 5 whose Newton iterations gave an accepted point had stopped within 0.1 of the step,
+#: the 13 refused (turned by more than the largest angle, or not converged) at 0.14 and more.
+CHORD_JUMP = 0.12
+
+
 def _turned_before_end(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray,
                        t_new: np.ndarray, ds: float, found: list, located: dict,
                        X: np.ndarray, Xz: np.ndarray, Ma: np.ndarray, Mb: np.ndarray,
@@ -580,6 +588,7 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
     y = y0
     bend: np.ndarray | None = None      # the branch's curvature, known after the first step
     watches = prob.watches
+    refused = b""       # the point whose step was halved after its chord stopped contracting
 
     later: list[Event] = []     # special points not located in this step: reported at its end
 
@@ -596,6 +605,14 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
             # a step that does not converge there is redone by Python Newton iterations
             z, it, t_new, turn, moved, Mz, Xz, state, last, zmax = system.step(
                 y, t, ds, opts.newton_tol, opts.max_newton, bend)
+            if state == 0 and system.chord and moved > CHORD_JUMP * ds and ds > opts.min_step \
+                    and refused != y.tobytes():
+                # a chord that stopped contracting far from the prediction: a step too long
+                # (it would turn too far and be refused after Newton's iterations, each a
+                # kernel evaluation), so first the step is halved; from the same point
+                # again, Newton's iterations decide
+                refused = y.tobytes()
+                raise ConvergenceError("the chord did not contract")
             if state != 1:
                 y_pred = predicted(y, t, ds, bend, s)
                 arclength = lambda z, M, Mj, y_pred=y_pred, t=t: (float(t @ ((z - y_pred) / s)), t / s)

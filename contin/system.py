@@ -27,6 +27,16 @@ CORRECTOR_ITERATIONS = 4
 #: Most chord iterations fused into one step (System.step); more go on as Python's Newton
 #: iterations
 CHORD_ITERATIONS = 12
+#: Most chord steps in a row that end on Broyden's Jacobian instead of the kernel's
+#: (System.step): the next one evaluates the kernel at its solution
+BROYDEN_STEPS = 3
+#: (A Broyden step is refreshed by the kernel at its solution where a monitor or a watch's
+#: lower bound changed sign in it: what the trace then checks or locates reads the exact
+#: tangent.)
+#: Corrections of a Broyden step's tangent (each one residual evaluation) and the relative
+#: difference step of the residual's derivative along it
+TANGENT_CORRECTIONS = 3
+DIFFERENCE = 1e-7
 
 
 class _Buffered:
@@ -98,6 +108,8 @@ class System:
         self._kernel = ev
         self._n_active = len(self.active)
         self._stepper: _Buffered | None = None
+        #: whether the steps' corrector is the chord method (known after the first step)
+        self.chord = False
         #: residual evaluations of the chord corrector (``evaluations`` counts the kernel's)
         self.residuals = 0
         # the last four (y's bytes, G_y at y), for the chord corrector
@@ -188,13 +200,21 @@ class System:
                 cache[key] = (_Buffered(self._step_function(CORRECTOR_ITERATIONS)) if residual is None
                               else (_Buffered(self._chord_function(residual, CHORD_ITERATIONS))))
                 cache[key].chord = residual is not None
+                values = None if residual is None else self.problem.values(
+                    tuple(self.free_idx), tuple(self.pinned))
+                cache[key].broyden = None if values is None else _Buffered(
+                    self._chord_function(residual, CHORD_ITERATIONS, values))
             self._stepper = cache[key]
-        chord = self._stepper.chord
+            self.chord = self._stepper.chord
+        chord = self.chord
         c = self._no_bend if bend is None else bend
+        broyden = False
         try:
             if chord:
-                out = self._stepper(y, t, ds, c, self.scale, self.p, tol, 2 * max_iter,
-                                    self._jacobian_at(y).ravel(order="F"))
+                Jy, age, My, By = self._jacobian_at(y)
+                broyden = self._stepper.broyden is not None and age < BROYDEN_STEPS
+                out = (self._stepper.broyden if broyden else self._stepper)(
+                    y, t, ds, c, self.scale, self.p, tol, 2 * max_iter, Jy.ravel(order="F"))
             else:
                 out = self._stepper(y, t, ds, c, self.scale, self.p, tol, max_iter)
         except RuntimeError:            # a singular bordered matrix: Python's iterations decide
@@ -205,36 +225,79 @@ class System:
         o = 6 + 2 * d
         end = len(out) - d
         state = 1 if head[0] > 0 else (0 if head[0] == 0 else -1)
+        z, t_new, turn, M, bend = out[6:6 + d], out[6 + d:o], head[3], out[o:o + m], out[len(out) - d:]
         if chord:
-            self.residuals += it
-            self.evaluations += 1
-            # the Jacobian at z, for the next step's chord (from z, where it is accepted)
-            J = out[end - 1 - n * d:end - 1]
-            self._keep_jacobian(out[6:6 + d], J.reshape((n, d), order="F"))
+            self.residuals += it + (1 + TANGENT_CORRECTIONS if broyden else 0)
+            self.evaluations += not broyden
+            J = out[end - 1 - n * d:end - 1].reshape((n, d), order="F")
             # in Newton's units (see _chord_function); a step not converged has used its
             # share of max_iter
             it = int(out[end - 1]) if state == 1 else min(max_iter - 1, (it + 1) // 2)
             end -= n * d + 1
+            X = out[o + m:end]
+            if not broyden:
+                # the Jacobian at z, for the next step's chord (from z, where it is accepted)
+                self._keep_jacobian(z, J, 0, M, X)
+            elif state == 1 and self._changed(M, My, X, By):
+                # the kernel at z: its exact Jacobian, tangent, turn and curvature
+                _, J, M, _, X = self.evaluate(z)
+                t_new, turn, bend = self._tangent(J, t, ds)
+            elif state == 1:
+                self._keep_jacobian(z, J, age + 1, M, X)
         else:
             self.evaluations += it
+            X = out[o + m:end]
         # the branch's curvature over this step (pseudo_arclength.curvature, computed in
         # the step function): the next step's bend
-        self.last_bend = out[len(out) - d:]
-        return (out[6:6 + d], it, out[6 + d:o], head[3], head[4], out[o:o + m],
-                out[o + m:end], state, head[5], head[2])
+        self.last_bend = bend
+        return (z, it, t_new, turn, head[4], M, X, state, head[5], head[2])
 
-    def _jacobian_at(self, y: np.ndarray) -> np.ndarray:
-        """``G_y`` at ``y``: the one that one of the last four kernel evaluations or chord steps
-        left there (a step refused is retried from the same ``y``), or a kernel evaluation."""
+    def _changed(self, M: np.ndarray, My: np.ndarray | None, X: np.ndarray,
+                 By: np.ndarray | None) -> bool:
+        """Whether a monitor (``M`` against ``My`` at the step's start) or a watch's lower
+        bound (in the extras ``X``, against ``By``) changed sign, or either is unknown."""
+        if My is None or By is None:
+            return True
+        B = self._bounds(X)
+        return bool(np.any((M > 0) != (My > 0)) or np.any((B > 0) != (By > 0)))
+
+    def _bounds(self, X: np.ndarray) -> np.ndarray:
+        c = self.problem.n_errors
+        return X[c:c + len(self.problem.watches)]
+
+    def _tangent(self, J: np.ndarray, t: np.ndarray, ds: float):
+        """``(t_new, turn, bend)`` of :meth:`_step_outputs` from an exact Jacobian."""
+        s = self.scale
+        A = np.vstack([J * s, t])
+        e = np.zeros(self.dim)
+        e[-1] = 1.0
+        tn = np.linalg.solve(A, e)
+        tn /= np.linalg.norm(tn)
+        turn = math.acos(max(-1.0, min(1.0, float(tn @ t))))
+        if ds > 0:
+            dt = (tn - t) / ds
+            bend = dt - (dt @ tn) * tn
+        else:
+            bend = self._no_bend
+        return tn, turn, bend
+
+    def _jacobian_at(self, y: np.ndarray):
+        """``(G_y, age, M, B)`` at ``y``: the Jacobian that one of the last four kernel
+        evaluations or chord steps left there (a step refused is retried from the same
+        ``y``), or a kernel evaluation's; ``age``: the Broyden steps since the kernel's
+        (0: the kernel's own); ``M``, ``B``: the monitors and the watches' lower bounds
+        there (None where not known)."""
         key = y.tobytes()
-        for k, J in self._jac:
+        for k, *rest in self._jac:
             if k == key:
-                return J
+                return rest
         self.evaluate(y)
-        return self._jac[-1][1]
+        return self._jac[-1][1:]
 
-    def _keep_jacobian(self, y: np.ndarray, J: np.ndarray) -> None:
-        self._jac = (self._jac + [(np.asarray(y, float).tobytes(), J)])[-4:]
+    def _keep_jacobian(self, y: np.ndarray, J: np.ndarray, age: int = 0,
+                       M: np.ndarray | None = None, X: np.ndarray | None = None) -> None:
+        B = None if X is None else self._bounds(X)
+        self._jac = (self._jac + [(np.asarray(y, float).tobytes(), J, age, M, B)])[-4:]
 
     def _iteration_function(self) -> ca.Function:
         """``(z, y_pred, t, s, p) -> [z_new; |dz/s|_inf; kernel(z)]``: one Newton iteration on
@@ -315,7 +378,8 @@ class System:
         bend = ca.if_else(ds > 0, dt - ca.dot(dt, tn) * tn, ca.DM.zeros(d))
         return ca.vertcat(state, count, zmax, body), extra, J, bend
 
-    def _chord_function(self, residual: ca.Function, iterations: int) -> ca.Function:
+    def _chord_function(self, residual: ca.Function, iterations: int,
+                        values: ca.Function | None = None) -> ca.Function:
         """The fused step of :meth:`step` with the chord corrector: ``(y, t, ds, c, s, p,
         tol, max_iter, J) -> `` the outputs of :meth:`_step_function` with ``vec(G_y)`` at
         the solution before the curvature."""
@@ -391,7 +455,29 @@ class System:
             pe = ca.if_else(going, e, pe)
             e = ca.if_else(going, kappa * e * e, e)
         newton = ca.if_else(count > 1, newton, 1)
-        out = ca.densify(self._kernel_fn(z[:n_u], with_free(z, p)))
+        if values is None:
+            out = ca.densify(self._kernel_fn(z[:n_u], with_free(z, p)))
+        else:
+            # the values at the solution, and the Jacobian the updates left there (the
+            # secant condition along the last update holds): no derivatives evaluated
+            V = values(z[:n_u], with_free(z, p))
+            # the scaled Jacobian the updates left, corrected along the tangent by the
+            # residual's derivative there (differences of the exact residual), and the
+            # tangent of the corrected one, TANGENT_CORRECTIONS times
+            Js = ca.reshape(v[2 * d + 1:], d, d)[:n, :] * ca.repmat(s.T, n, 1)
+            e = ca.vertcat(ca.DM.zeros(n), 1.0)
+            tn = ca.solve(ca.vertcat(Js, t.T), e, "qr")
+            tn = tn / ca.norm_2(tn)
+            G0 = V[:n]
+            eps = DIFFERENCE * (1 + ca.mmax(ca.fabs(z / s)))
+            for _ in range(TANGENT_CORRECTIONS):
+                Jt = (R(z + eps * tn * s, p) - G0) / eps
+                Js = Js + ca.mtimes(Jt - ca.mtimes(Js, tn), tn.T)
+                tn = ca.solve(ca.vertcat(Js, t.T), e, "qr")
+                tn = tn / ca.norm_2(tn)
+            Jb = Js / ca.repmat(s.T, n, 1)
+            m = self._n_active
+            out = ca.vertcat(V[:n], ca.vec(Jb), V[n:n + m], ca.MX(m * d, 1), V[n + m:])
         head, extra, J, bend = self._step_outputs(z, last, out, conv, count, y_pred, t, s, ds)
         return ca.Function("chord_step", [y, t, ds, c, s, p, tol, kmax, Jy],
                            [ca.densify(ca.vertcat(head, extra, ca.vec(J), newton, bend))])
@@ -410,7 +496,7 @@ class System:
         self.evaluations += 1
         parts = self._split(self._kernel(y[: self.n_u], self.params(y)))
         if self.problem.stepwise:       # only a composed kernel's steps use it (the chord)
-            self._keep_jacobian(y, np.array(parts[1]))
+            self._keep_jacobian(y, np.array(parts[1]), 0, parts[2], parts[4])
         return parts
 
 

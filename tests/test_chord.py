@@ -1,13 +1,17 @@
-"""The chord corrector of composed kernels (contin.system.System.step, Problem.residual).
+"""The chord corrector of composed kernels (contin.system.System.step, Problem.residual)
+and its Broyden steps (Problem.values).
 
 Where a problem's kernel is composed (its flows stepwise: the lumped drill-string from
 N = 2), a step's corrector iterates with the bordered Jacobian of the point it starts from
-and residuals only, then evaluates the kernel once at the solution.  Checked here: the
-residual is the kernel's, bit for bit; a step costs one kernel evaluation; the points and
-the fold are the ones Newton's method gives (the residual's equations are the same) and
-are checked against scipy (DOP853 at rtol 1e-13 on the chain's right-hand side written in
-tests/test_lumped.py); the step control reads about Newton's iteration counts (the same
-number of steps over the same stretch of branch).
+and residuals only.  At the solution, one step in ``BROYDEN_STEPS + 1`` evaluates the
+kernel; the others keep the Jacobian Broyden's updates left, corrected along the tangent,
+and evaluate values only.  Checked here: the residual is the kernel's, bit for bit; the
+kernel is evaluated once in every ``BROYDEN_STEPS + 1`` steps, and at every step where a
+monitor changes sign; a Broyden step's tangent is the kernel's; the points solve the
+problem and the fold is the one Newton's method gives, and both are checked against scipy
+(DOP853 at rtol 1e-13 on the chain's right-hand side written in tests/test_lumped.py); the
+step control reads about Newton's iteration counts (about the same number of steps over the
+same stretch of branch).
 """
 from __future__ import annotations
 
@@ -51,23 +55,73 @@ def test_residual_is_the_kernels(chain):
     assert continuation.problem(pend, "stick-slip").residual(free) is None
 
 
-def test_a_step_costs_one_kernel_evaluation(chain, monkeypatch):
-    counts = {"steps": 0, "kernel": 0, "residual": 0}
+def _recorded(monkeypatch, record):
+    """System.step wrapped: ``record(system, args, out, kernel evaluations)`` per call."""
     plain = system_mod.System.step
 
     def step(self, *a, **k):
-        e0, r0 = self.evaluations, self.residuals
+        e0 = self.evaluations
         out = plain(self, *a, **k)
-        counts["steps"] += 1
-        counts["kernel"] += self.evaluations - e0
-        counts["residual"] += self.residuals - r0
+        record(self, a, out, self.evaluations - e0)
         return out
     monkeypatch.setattr(system_mod.System, "step", step)
+
+
+def test_the_kernel_once_in_broyden_steps(chain, monkeypatch):
+    counts = {"steps": 0, "kernel": 0, "residual": 0}
+
+    def record(system, a, out, kernel):
+        counts["steps"] += 1
+        counts["kernel"] += kernel
+    r0 = {}
+    _recorded(monkeypatch, record)
     opts = ContinuationOptions(max_step=0.04, max_points=12)
     b = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 7.0, options=opts)
-    assert len(b) == 12
-    assert counts["steps"] >= 11 and counts["kernel"] == counts["steps"], counts
-    assert counts["residual"] >= 2 * counts["steps"], counts
+    assert len(b) == 12 and counts["steps"] >= 11
+    # no monitor changes sign on this stretch: the kernel at every (BROYDEN_STEPS + 1)-th
+    # step only (the first step's start point is a kernel evaluation too)
+    every = system_mod.BROYDEN_STEPS + 1
+    assert 1 <= counts["kernel"] <= -(-counts["steps"] // every) + 1, counts
+
+
+def test_broyden_tangents_are_the_kernels(chain, monkeypatch):
+    """Where a step kept Broyden's Jacobian, its tangent (corrected along itself by the
+    residual's differences) is the null vector of the kernel's Jacobian at its solution."""
+    angles = []
+
+    def record(system, a, out, kernel):
+        y, t, ds = a[:3]
+        z, t_new, state = out[0], out[2], out[7]
+        if kernel == 0 and state == 1 and ds > 0:
+            _, J, *_ = system._split(system._kernel(z[: system.n_u], system.params(z)))
+            exact, _, _ = system._tangent(J, t, ds)
+            angles.append(float(np.arccos(min(1.0, abs(exact @ t_new)))))
+    _recorded(monkeypatch, record)
+    opts = ContinuationOptions(max_step=0.04, max_points=12)
+    continuation.branch(chain, "stick-slip", "Omega2", 3.0, 7.0, options=opts)
+    assert len(angles) >= 6
+    assert max(angles) < 2e-5, angles
+
+
+def test_a_sign_change_evaluates_the_kernel(chain, monkeypatch):
+    """A step over which a monitor changes sign ends on the kernel's exact Jacobian (the
+    trace checks and locates the special point from there)."""
+    seen, changed = {}, []
+
+    def record(system, a, out, kernel):
+        y, z, M, state = a[0], out[0], out[5], out[7]
+        if state != 1 or M is None:
+            return
+        My = seen.get((id(system), y.tobytes()))
+        if My is not None and np.any((np.asarray(M) > 0) != (My > 0)):
+            changed.append(kernel)
+        seen[(id(system), z.tobytes())] = np.asarray(M)
+    _recorded(monkeypatch, record)
+    continuation._PROBLEMS.clear()
+    f = continuation.locate_fold(chain, "Omega2")
+    continuation._PROBLEMS.clear()
+    assert abs(f.value - 4.7277157467) < 1e-9
+    assert changed and all(k >= 1 for k in changed), changed
 
 
 def test_chord_points_and_fold_against_newton_and_scipy(chain, monkeypatch):
@@ -80,10 +134,14 @@ def test_chord_points_and_fold_against_newton_and_scipy(chain, monkeypatch):
         bn = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 7.0, options=opts)
         fn = continuation.locate_fold(chain, "Omega2")
     continuation._PROBLEMS.clear()
-    # the same equations solved to the same tolerance: the same points (the step control
-    # read the same counts here) and the same fold
+    # the same equations solved to the same tolerance: about the same points (the step
+    # control read the same counts here; their places along the branch depend on the
+    # tangents, a Broyden step's within 2e-5 rad), each a solution, and the same fold
     assert len(b) == len(bn)
-    assert np.allclose(b.values(), bn.values(), rtol=0, atol=1e-8)
+    assert np.allclose(b.values(), bn.values(), rtol=0, atol=1e-6)
+    for i in range(len(b)):
+        sys_i = system_mod.System(b._problem, b.parameters_at(i), ["Omega2"])
+        assert sys_i.defect(sys_i.pack(np.asarray(b.U[i]))) < 1e-10, i
     assert abs(f.value - fn.value) < 1e-10, (f.value, fn.value)
     assert abs(f.value - 4.7277157467) < 1e-9
     # the last point is a cycle under scipy: slip to the bit's stop, stick back to the start
@@ -156,3 +214,18 @@ def test_fold_curve_with_the_chord(monkeypatch):
     end = solve_ivp(rhs, (0.0, u[j0]), u[j0 - 4: j0], method="DOP853", rtol=1e-13,
                     atol=1e-13).y[:, -1]
     assert abs(end[3]) < 1e-9 and abs(rhs(0.0, end)[3]) < 1e-6, (end[3], rhs(0.0, end)[3])
+
+
+def test_a_summary_alone_is_the_point_datas(chain):
+    """A special point's summary is computed without the stability matrix (the flows'
+    derivatives pruned): the same numbers as the whole point data's."""
+    opts = ContinuationOptions(max_step=0.04, max_points=4)
+    b = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 7.0, options=opts)
+    prob = b._problem
+    full, stable, M = continuation._point_data(prob, b.U, b.P)
+    alone, none, none2 = continuation._point_data(prob, b.U, b.P, stability=False)
+    assert none is None and none2 is None and stable.shape == (len(b),)
+    assert full.keys() == alone.keys()
+    for k in full:
+        assert np.array_equal(full[k], alone[k], equal_nan=True), k
+    assert b.point_summary(2) == {k: float(v[2]) for k, v in full.items()}

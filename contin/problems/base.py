@@ -153,6 +153,7 @@ class Problem:
     _stiffness = _Shared()
     _kinks = _Shared()
     _point_fn = _Shared()
+    _point_values_fn = _Shared()
     _dense_watch = _Shared()
 
     def __init__(self, model: HybridModel, obj_name: str, opts: IntegrationOptions,
@@ -208,6 +209,7 @@ class Problem:
         self._kinks: tuple[ca.Function, list] | None = None
         self._batched: dict[int, ca.Function] = {}
         self._point_fn: ca.Function | None = None
+        self._point_values_fn: ca.Function | None = None
 
     @property
     def pointdata(self) -> ca.Function:
@@ -421,19 +423,32 @@ class Problem:
         ``mapaccum``'d per flow): the same numbers as the kernel's ``G``, at a fraction of
         its cost (1/7 at 4 states, 1/16 at 16, measured in the virtual machine), for the
         chord corrector (:meth:`contin.system.System.step`)."""
-        key = (tuple(free), tuple(pinned))
+        return self._underived(free, pinned, False)
+
+    def values(self, free: tuple[int, ...], pinned: tuple[int, ...] = ()) -> ca.Function | None:
+        """``(u, p) -> [G; M; X]``: :meth:`kernel`'s values without their derivatives (the
+        residual, the tracked monitors, the extra outputs), composed as :meth:`residual`
+        is, or None where that is None: for the steps whose Jacobian is Broyden's
+        (:meth:`contin.system.System.step`)."""
+        return self._underived(free, pinned, True)
+
+    def _underived(self, free: tuple[int, ...], pinned: tuple[int, ...],
+                   rest: bool) -> ca.Function | None:
+        key = (tuple(free), tuple(pinned), rest)
         if key in self._residuals:
             return self._residuals[key]
         if not (self.stepwise and self.kernel(free, pinned).is_a("MXFunction") and self._twin):
             self._residuals[key] = None
             return None
-        u, flows, F, M, _ = self._twin
+        u, flows, F, M, extra = self._twin
         p = self._built.psym
-        G, _ = _rows(F, M, pinned, [])
-        used = [fl for fl in flows if ca.depends_on(G, ca.vertcat(ca.vec(fl.Z), ca.vec(fl.E)))]
+        G, Mact = _rows(F, M, pinned, self.tracked(pinned) if rest else [])
+        outs = ca.vertcat(G, Mact, extra) if rest else G
+        used = [fl for fl in flows if ca.depends_on(outs, ca.vertcat(ca.vec(fl.Z), ca.vec(fl.E)))]
         zs = [a for fl in used for a in (fl.Z, fl.E)]
-        values = ca.Function("residual_direct", [u, p, *zs], [G])
-        starts = ca.Function("residual_starts", [u, p], [a for fl in used for a in (fl.x0, fl.h)])
+        tag = "values" if rest else "residual"
+        direct = ca.Function(f"{tag}_direct", [u, p, *zs], [outs])
+        starts = ca.Function(f"{tag}_starts", [u, p], [a for fl in used for a in (fl.x0, fl.h)])
         U, P = ca.MX.sym("u", u.shape[0]), ca.MX.sym("p", p.shape[0])
         st = starts(U, P) if used else []
         st = [st] if not isinstance(st, (list, tuple)) else st
@@ -442,11 +457,11 @@ class Problem:
             content = hashlib.sha256(fl.step.serialize().encode()).hexdigest()
             step = compiled.cached(fl.step, "flow-step", content, name=f"flowstep_{content[:8]}")
             w = ca.DM.ones(1, fl.steps) if fl.weights is None else ca.DM(fl.weights).T
-            X, E = step.mapaccum(f"residual_flow{k}", fl.steps, [0], [0])(
+            X, E = step.mapaccum(f"{tag}_flow{k}", fl.steps, [0], [0])(
                 st[2 * k], st[2 * k + 1] * w, ca.repmat(P, 1, fl.steps))
             nodes += [X, E]
-        name = "residual_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
-        self._residuals[key] = ca.Function(name, [U, P], [ca.densify(values(U, P, *nodes))])
+        name = f"{tag}_f" + "_".join(map(str, free)) + ("_p" + "_".join(map(str, pinned)) if pinned else "")
+        self._residuals[key] = ca.Function(name, [U, P], [ca.densify(direct(U, P, *nodes))])
         return self._residuals[key]
 
     def second_derivatives(self, free: tuple[int, ...]) -> ca.Function:
@@ -610,22 +625,36 @@ class Problem:
             z.append(T * pl.largest * decay)
         return np.array(z)
 
-    def batch_pointdata(self, U: np.ndarray, P: np.ndarray) -> list[np.ndarray]:
+    def batch_pointdata(self, U: np.ndarray, P: np.ndarray,
+                        stability: bool = True) -> list[np.ndarray]:
         """Orbit samples, observables, their time derivatives, stability matrices and
         interior values for many points in one call; each output has the points
-        stacked along columns."""
+        stacked along columns.  Without ``stability`` the stability matrices are left out
+        (an empty output): the derivatives of the flows are not evaluated (for the
+        summaries alone, e.g. a located special point's)."""
         if self._point_fn is None:
             self._point_fn = compiled.cached(lambda: self.pointdata, *self._identity(), "pointdata",
                                              name=self.point_name)
+        if not stability and self._point_values_fn is None:
+            def build() -> ca.Function:
+                pd = self.pointdata
+                ins = pd.sx_in()
+                outs = pd.call(ins)
+                outs[pd.index_out("S")] = ca.SX(0, 1)     # its expressions are pruned
+                return ca.Function(self.point_name + "_values", ins, outs, pd.name_in(),
+                                   pd.name_out())
+            self._point_values_fn = compiled.cached(build, *self._identity(), "pointdata values",
+                                                    name=self.point_name + "_values")
+        fn = self._point_fn if stability else self._point_values_fn
         n = U.shape[0]
         # chunks of CHUNK points, the rest in powers of two (a handful of mapped functions
         # serves every branch length, none is evaluated on padding, memory stays bounded)
         parts, a = [], 0
         while a < n:
             size = min(CHUNK, 1 << ((n - a).bit_length() - 1))
-            if size not in self._batched:
-                self._batched[size] = _Batched(self._point_fn.map(size))
-            parts.append(self._batched[size](U[a:a + size], P[a:a + size]))
+            if (size, stability) not in self._batched:
+                self._batched[size, stability] = _Batched(fn.map(size))
+            parts.append(self._batched[size, stability](U[a:a + size], P[a:a + size]))
             a += size
         if len(parts) == 1:
             return parts[0]
