@@ -86,6 +86,10 @@ def emit():
     print("RESULT " + json.dumps(out), flush=True)
 def timed(fn):
     t = time.perf_counter(); r = fn(); return time.perf_counter() - t, r
+def warm(fn, k=3):
+    # the median of k timed runs (a single run varied by 30 % on this machine)
+    runs = [timed(fn) for _ in range(k)]
+    return sorted(x for x, _ in runs)[k // 2], runs[-1][1]
 def plans():
     key = m.fingerprint()
     ps = [p for k, p in continuation._PROBLEMS.items() if k[0] == key]
@@ -118,7 +122,7 @@ try:
     opts = ContinuationOptions(max_step={max_step!r}, max_points=points)
     call = lambda: continuation.branch(m, "stick-slip", "Omega2", start, 7.0, options=opts, integration=integ)
     out["first_branch_s"], b = timed(call)
-    out["warm_branch_s"], b = timed(call)
+    out["warm_branch_s"], b = warm(call)
     out["points"] = len(b)
     out["ms_per_point"] = out["warm_branch_s"] / len(b) * 1e3
     out["newton_per_point"] = float(sum(b.newton_iterations)) / len(b)
@@ -150,7 +154,7 @@ try:
     out["plan_at_fold"] = plans()
     emit()
     if out["first_fold_s"] < 60:
-        out["fold_s"], f = timed(fcall)
+        out["fold_s"], f = warm(fcall)
         out["fold_ms"] = out["fold_s"] * 1e3
         emit()
         # where a fold's cost goes: the search upwards alone (the branch from the start to
@@ -159,9 +163,9 @@ try:
         ucall = lambda: continuation.locate_fold(m, "Omega2", bounds=(start, 7.0), integration=integ)
         ucall()
         _fused[0] = 0
-        out["fold_up_s"], fu = timed(ucall)
+        out["fold_up_s"], fu = warm(ucall)
         out["fold_up_ms"] = out["fold_up_s"] * 1e3
-        out["fold_up_fused_steps"] = _fused[0]
+        out["fold_up_fused_steps"] = _fused[0] // 3     # a run's (warm: three runs)
         out["fold_up_same"] = abs(fu.value - f.value) <= 1e-9 * (1 + abs(f.value))
     emit()
 except Exception as e:
@@ -335,8 +339,8 @@ def report(r: dict[str, Any]) -> list[str]:
     if el:
         L.append("")
         L.append(f"(scaling) lumped drill-string, N elements (2N states): {el['points']} branch points from Omega2 = "
-                 f"{el['start']:g} (max_step {el['max_step']}), one fold located from there; one child process per "
-                 f"row; compiled: the jobs run once with CONTIN_COMPILE=sync in a cache of the row's own (prime), "
+                 f"{el['start']:g} (max_step {el['max_step']}), one fold located from there (warm: the "
+                 f"median of three runs); one child process per row; compiled: the jobs run once with CONTIN_COMPILE=sync in a cache of the row's own (prime), "
                  f"then measured with that cache; the other variants CONTIN_COMPILE=off (virtual machine)")
         L.append(f"{'N':>3} {'integration':<9} {'model':>8} {'problem':>8} {'1st branch':>10} {'per point':>10} "
                  f"{'Newton':>6} {'1st fold':>9} {'fold':>9} {'steps':>5} {'fold Omega2':>14} {'RSS':>8}  plan at the fold")
