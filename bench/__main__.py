@@ -53,14 +53,15 @@ CLOSE = {
                   "building the problem's expressions (~60-80 ms: the point-data part could be built "
                   "lazily, or the problem's metadata cached beside its libraries)",
     "startup": "see bench/README.md (lean start): what `import contin` pulls in and which imports to defer",
-    "scaling": "kernel evaluations are most of it from N = 4 (profile split above); one kernel call "
-               "is macro steps x cost of a step (decomposition above): a step costs ~N^2 (the "
-               "flow's derivative in 2N + 2 directions of a field that costs ~N) and the steps grow "
-               "~N with the chain's fastest internal mode (|eigenvalue| 1.1 to 69 for N = 1..16), "
-               "resolved to the tolerance of the lower-order tableau entry (2-4x pessimistic); N = 1 "
-               "has no internal mode (12 steps a segment).  Closing it needs steps independent of N "
-               "(the semi-implicit scheme with meshes at the transients, acceptance on the accepted "
-               "entry's error): bench/README.md, session 5",
+    "scaling": "the fit is set by the N = 1 -> 2 jump: N = 1 is the pendulum, without an "
+               "internal mode (12 unrolled steps a segment, a kernel call 15 us, Newton's method), "
+               "N = 2 the first composed kernel (104 macro steps, a kernel call 0.34 ms); over "
+               "N >= 2 the fold grows as N^1.4.  At N = 16 a fold's 84 chord steps are most of "
+               "it: one in four ends on a kernel evaluation (a step costs ~N^2, the flow's "
+               "derivative in 2N + 2 directions, and the steps grow ~N with the chain's fastest "
+               "internal mode), the others on residuals only (Broyden steps); locate's look "
+               "downwards, for a nearer fold, is about half of it.  Below N^2 over 1..16 needs "
+               "large-N folds about 1.2 times cheaper again: bench/README.md, session 9",
 }
 
 
