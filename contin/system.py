@@ -43,6 +43,11 @@ class _Buffered:
     """Zero-copy evaluation of a function of dense column inputs with one dense column
     output (CasADi's buffer interface)."""
 
+    #: as a fused step of System.step: whether its corrector is the chord method, and the
+    #: Broyden variant of the same step (None where there is none)
+    chord: bool = False
+    broyden: "_Buffered | None" = None
+
     def __init__(self, fn: ca.Function) -> None:
         self._buf, self._eval = fn.buffer()
         self._args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
@@ -99,6 +104,8 @@ class System:
             self.scale[self.n_u + j] = max(1.0, abs(self.p[i]), abs(self.spans.get(name, 0.0)) / 10)
         self.evaluations = 0
         self._kernel_fn = problem.kernel(tuple(self.free_idx), tuple(self.pinned))
+        # a composed kernel (Problem._composed_kernel): its steps may use the chord
+        self._composed = problem.stepwise and self._kernel_fn.is_a("MXFunction")
         # one evaluator per kernel, shared by the problem's systems (as the fused steps are;
         # the API's calls hold one lock)
         key = ("kernel", tuple(self.free_idx), tuple(self.pinned), len(self.p))
@@ -495,7 +502,7 @@ class System:
         see :meth:`Problem.errors` and :meth:`Problem.watch_minima`)."""
         self.evaluations += 1
         parts = self._split(self._kernel(y[: self.n_u], self.params(y)))
-        if self.problem.stepwise:       # only a composed kernel's steps use it (the chord)
+        if self._composed:      # only a composed kernel's steps use it (the chord)
             self._keep_jacobian(y, np.array(parts[1]), 0, parts[2], parts[4])
         return parts
 
