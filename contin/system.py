@@ -187,7 +187,13 @@ class System:
         step that reached ``y``), corrected by Broyden's rank-one updates along the
         prediction and along each update, residuals only, up to
         ``CHORD_ITERATIONS`` (no more than ``2 max_iter``), then one kernel evaluation at
-        the solution for its tangent and monitors (exact there).  The iterations reported
+        the solution for its tangent and monitors (exact there).  Up to ``BROYDEN_STEPS``
+        chord steps in a row end instead on a Broyden step: the Jacobian the updates left,
+        its tangent corrected ``TANGENT_CORRECTIONS`` times by the residual's differences
+        along it, and the values without derivatives (:meth:`Problem.values`: residual,
+        monitors and extras exact); where a monitor or a watch's lower bound changed sign
+        over such a step, the kernel is evaluated at its solution after all (the tangent,
+        turn and curvature then the kernel's).  The iterations reported
         (which the step control and ``max_iter`` read) are those Newton's method would have
         taken, estimated from the chord's first update and contraction; a chord that does
         not contract (or has used its iterations) leaves the step to Python's Newton
