@@ -284,7 +284,10 @@ class System:
         A = np.vstack([J * s, t])
         e = np.zeros(self.dim)
         e[-1] = 1.0
-        tn = np.linalg.solve(A, e)
+        try:
+            tn = np.linalg.solve(A, e)
+        except np.linalg.LinAlgError:       # singular: the least-squares one (the trace decides)
+            tn = np.linalg.lstsq(A, e, rcond=None)[0]
         tn /= np.linalg.norm(tn)
         turn = math.acos(max(-1.0, min(1.0, float(tn @ t))))
         if ds > 0:
