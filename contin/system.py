@@ -30,9 +30,9 @@ CHORD_ITERATIONS = 12
 #: Most chord steps in a row that end on Broyden's Jacobian instead of the kernel's
 #: (System.step): the next one evaluates the kernel at its solution
 BROYDEN_STEPS = 3
-#: (A Broyden step is refreshed by the kernel at its solution where a monitor or a watch's
-#: lower bound changed sign in it: what the trace then checks or locates reads the exact
-#: tangent.)
+#: (A Broyden step is refreshed by the kernel at its solution where a monitor changed sign
+#: in it or a watch's lower bound is not positive there: what the trace then checks or
+#: locates reads the exact tangent.)
 #: Corrections of a Broyden step's tangent (each one residual evaluation) and the relative
 #: difference step of the residual's derivative along it
 TANGENT_CORRECTIONS = 3
@@ -267,12 +267,12 @@ class System:
 
     def _changed(self, M: np.ndarray, My: np.ndarray | None, X: np.ndarray,
                  By: np.ndarray | None) -> bool:
-        """Whether a monitor (``M`` against ``My`` at the step's start) or a watch's lower
-        bound (in the extras ``X``, against ``By``) changed sign, or either is unknown."""
+        """Whether a monitor (``M`` against ``My`` at the step's start) changed sign, or a
+        watch's lower bound (in the extras ``X``) is not positive (a watch near its surface,
+        which may have touched it in the step), or either is unknown at the start."""
         if My is None or By is None:
             return True
-        B = self._bounds(X)
-        return bool(np.any((M > 0) != (My > 0)) or np.any((B > 0) != (By > 0)))
+        return bool(np.any((M > 0) != (My > 0)) or np.any(~(self._bounds(X) > 0)))
 
     def _bounds(self, X: np.ndarray) -> np.ndarray:
         c = self.problem.n_errors
