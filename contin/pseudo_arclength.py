@@ -31,7 +31,7 @@ import numpy as np
 from .errors import ConvergenceError
 from .options import ContinuationOptions
 from .roots import illinois
-from .system import System
+from .system import System, curvature, tangent  # noqa: F401 (part of this module's API)
 
 Border = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[float, np.ndarray]]
 
@@ -177,25 +177,6 @@ def along_step(system: System, y: np.ndarray, z: np.ndarray, t: np.ndarray, k: i
         monitor(f)
     w, _, M, X = seen[f]
     return w, total[0], M, X
-
-
-def tangent(J: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
-    """Unit null vector of ``J`` in scaled unknowns, oriented along ``previous``."""
-    Js = J * scale
-    try:
-        if previous is None:
-            t = np.linalg.svd(Js)[2][-1]
-        else:
-            t = np.linalg.solve(np.vstack([Js, previous]),
-                                np.concatenate([np.zeros(J.shape[0]), [1.0]]))
-            t /= np.linalg.norm(t)
-            if t @ previous < 0:
-                t = -t
-    except np.linalg.LinAlgError:
-        raise ConvergenceError("no tangent (singular bordered Jacobian)") from None
-    if not np.all(np.isfinite(t)):
-        raise ConvergenceError("no tangent (non-finite)")
-    return t
 
 
 def _fix(k: int, value: float) -> Border:
@@ -800,18 +781,6 @@ def _trace(system: System, y0: np.ndarray, direction: float, bounds: list[tuple[
             # turn by TURN_AIM of the largest angle (instead of growing into a rejection)
             ds = max(opts.min_step, min(ds, taken * TURN_AIM * opts.max_angle / turn))
         y, t = z, t_new
-
-
-def curvature(t: np.ndarray, t_new: np.ndarray, ds: float) -> np.ndarray | None:
-    """The branch's curvature vector after a step of length ``ds`` that turned the unit
-    tangent from ``t`` to ``t_new`` (scaled unknowns): ``(t_new - t) / ds`` without its
-    component along ``t_new`` (so that the next prediction's offset is normal to the
-    arclength condition's direction and the points solved for are those of the tangent
-    predictor), or None after a step of length 0."""
-    if not ds > 0:
-        return None
-    c = (t_new - t) / ds
-    return c - float(c @ t_new) * t_new
 
 
 def predicted(y: np.ndarray, t: np.ndarray, ds: float, bend: np.ndarray | None,

@@ -16,6 +16,7 @@ import numpy as np
 import casadi as ca
 
 from . import compiled
+from .errors import ConvergenceError
 from .model import HybridModel
 from .problems.base import Monitor, Problem
 
@@ -119,8 +120,9 @@ class System:
         self.chord = False
         #: residual evaluations of the chord corrector (``evaluations`` counts the kernel's)
         self.residuals = 0
-        # the last four (y's bytes, G_y at y), for the chord corrector
-        self._jac: list[tuple[bytes, np.ndarray]] = []
+        # the last four (y's bytes, G_y at y, its age, M and the watches' lower bounds at y),
+        # for the chord corrector (see _jacobian_at)
+        self._jac: list[tuple] = []
         self._no_bend = np.zeros(self.dim)
         #: the curvature over the last fused step (set by :meth:`step`)
         self.last_bend = self._no_bend
@@ -191,9 +193,9 @@ class System:
         chord steps in a row end instead on a Broyden step: the Jacobian the updates left,
         its tangent corrected ``TANGENT_CORRECTIONS`` times by the residual's differences
         along it, and the values without derivatives (:meth:`Problem.values`: residual,
-        monitors and extras exact); where a monitor or a watch's lower bound changed sign
-        over such a step, the kernel is evaluated at its solution after all (the tangent,
-        turn and curvature then the kernel's).  The iterations reported
+        monitors and extras exact); where a monitor changed sign over such a step, or a
+        watch's lower bound is not positive at its end, the kernel is evaluated at its
+        solution after all (the tangent, turn and curvature then the kernel's).  The iterations reported
         (which the step control and ``max_iter`` read) are those Newton's method would have
         taken, estimated from the chord's first update and contraction; a chord that does
         not contract (or has used its iterations) leaves the step to Python's Newton
@@ -279,23 +281,13 @@ class System:
         return X[c:c + len(self.problem.watches)]
 
     def _tangent(self, J: np.ndarray, t: np.ndarray, ds: float):
-        """``(t_new, turn, bend)`` of :meth:`_step_outputs` from an exact Jacobian."""
-        s = self.scale
-        A = np.vstack([J * s, t])
-        e = np.zeros(self.dim)
-        e[-1] = 1.0
-        try:
-            tn = np.linalg.solve(A, e)
-        except np.linalg.LinAlgError:       # singular: the least-squares one (the trace decides)
-            tn = np.linalg.lstsq(A, e, rcond=None)[0]
-        tn /= np.linalg.norm(tn)
+        """``(t_new, turn, bend)`` of :meth:`_step_outputs` from an exact Jacobian
+        (:func:`tangent`, :func:`curvature`; a singular bordered Jacobian raises
+        ConvergenceError, and the trace shortens the step)."""
+        tn = tangent(J, self.scale, t)
         turn = math.acos(max(-1.0, min(1.0, float(tn @ t))))
-        if ds > 0:
-            dt = (tn - t) / ds
-            bend = dt - (dt @ tn) * tn
-        else:
-            bend = self._no_bend
-        return tn, turn, bend
+        bend = curvature(t, tn, ds)
+        return tn, turn, self._no_bend if bend is None else bend
 
     def _jacobian_at(self, y: np.ndarray):
         """``(G_y, age, M, B)`` at ``y``: the Jacobian that one of the last four kernel
@@ -514,6 +506,37 @@ class System:
         if self._composed:      # only a composed kernel's steps use it (the chord)
             self._keep_jacobian(y, np.array(parts[1]), 0, parts[2], parts[4])
         return parts
+
+
+def tangent(J: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+    """Unit null vector of ``J`` in scaled unknowns, oriented along ``previous``."""
+    Js = J * scale
+    try:
+        if previous is None:
+            t = np.linalg.svd(Js)[2][-1]
+        else:
+            t = np.linalg.solve(np.vstack([Js, previous]),
+                                np.concatenate([np.zeros(J.shape[0]), [1.0]]))
+            t /= np.linalg.norm(t)
+            if t @ previous < 0:
+                t = -t
+    except np.linalg.LinAlgError:
+        raise ConvergenceError("no tangent (singular bordered Jacobian)") from None
+    if not np.all(np.isfinite(t)):
+        raise ConvergenceError("no tangent (non-finite)")
+    return t
+
+
+def curvature(t: np.ndarray, t_new: np.ndarray, ds: float) -> np.ndarray | None:
+    """The branch's curvature vector after a step of length ``ds`` that turned the unit
+    tangent from ``t`` to ``t_new`` (scaled unknowns): ``(t_new - t) / ds`` without its
+    component along ``t_new`` (so that the next prediction's offset is normal to the
+    arclength condition's direction and the points solved for are those of the tangent
+    predictor), or None after a step of length 0."""
+    if not ds > 0:
+        return None
+    c = (t_new - t) / ds
+    return c - float(c @ t_new) * t_new
 
 
 def newton_defect(G: np.ndarray, J: np.ndarray, y: np.ndarray) -> float:
