@@ -580,6 +580,93 @@ class Evaluator:
         return out
 
 
+def threads() -> int:
+    """Threads a composed kernel's evaluation may use (:class:`PartsEvaluator`):
+    ``CONTIN_THREADS`` if set to a positive integer, else the processors this process may
+    run on, at most :data:`DEFAULT_THREADS` (a sweep's local workers run with one each)."""
+    v = os.environ.get("CONTIN_THREADS", "").strip()
+    if v.isdigit() and int(v) > 0:
+        return int(v)
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):           # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(DEFAULT_THREADS, cpus))
+
+
+#: threads of a composed kernel's evaluation without CONTIN_THREADS (its parts each take
+#: the steps once more: beyond two, the gain is smaller than the work added)
+DEFAULT_THREADS = 2
+_POOL: tuple | None = None
+
+
+def _pool(workers: int):
+    """This process's pool of kernel threads (a new one in a forked child, where the
+    parent's threads do not exist)."""
+    import concurrent.futures as cf
+    global _POOL
+    if _POOL is None or _POOL[0] != os.getpid() or _POOL[1]._max_workers < workers:
+        _POOL = (os.getpid(), cf.ThreadPoolExecutor(max_workers=workers,
+                                                    thread_name_prefix="contin-kernel"))
+    return _POOL[1]
+
+
+class PartsEvaluator:
+    """:class:`Evaluator` of a composed kernel from its parts
+    (:meth:`contin.problems.base.Problem.kernel_parts`): the flows' parts run side by side,
+    one group of parts per thread (CasADi's calls release the interpreter's lock), and give
+    the kernel's output bit for bit.  Whether that is faster than one call of the whole
+    kernel depends on the kernel's size and on the machine (each part takes the steps once
+    more; a thread's start costs): the first :data:`TRIALS` calls each way are timed, and
+    the faster way serves from then on (the same numbers either way)."""
+
+    #: timed calls of each way (after one untimed call of each)
+    TRIALS = 2
+
+    def __init__(self, fn: ca.Function, pre: ca.Function, groups: list, post: ca.Function) -> None:
+        self._fn = fn               # the kernel it evaluates (System's cache checks it)
+        self._pre, self._groups, self._post = pre, groups, post
+        self._flows = 1 + max(k for g in groups for k, _ in g)
+        self._whole = Evaluator(fn)
+        self._calls = 0
+        self._spent = [0.0, 0.0]    # the timed calls: whole, in parts
+        self.split: bool | None = None      # the way chosen (None: still timing)
+
+    def _run(self, group: list, st: list, p: ca.DM) -> list:
+        q = st[-1]
+        return [(k, fn(st[2 * k], st[2 * k + 1], q, p)) for k, fn in group]
+
+    def parts(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The kernel's output from its parts, on threads."""
+        u, p = ca.DM(u), ca.DM(p)
+        st = self._pre(u, p)
+        st = [st] if not isinstance(st, (list, tuple)) else st
+        pool = _pool(len(self._groups) - 1)
+        later = [pool.submit(self._run, g, st, p) for g in self._groups[1:]]
+        done = [self._run(self._groups[0], st, p)] + [f.result() for f in later]
+        parts: list[list] = [[] for _ in range(self._flows)]
+        for group in done:
+            for k, out in group:
+                parts[k].append(out)
+        args = [u, p]
+        for outs in parts:
+            args += [outs[0][0], outs[0][1], *[o[2] for o in outs]]
+        return np.asarray(ca.densify(self._post(*args))).ravel()
+
+    def __call__(self, u: np.ndarray, p: np.ndarray) -> np.ndarray:
+        if self.split is not None:
+            return self.parts(u, p) if self.split else self._whole(u, p)
+        way = self._calls % 2
+        t = time.perf_counter()
+        out = self.parts(u, p) if way else self._whole(u, p)
+        if self._calls >= 2:
+            self._spent[way] += time.perf_counter() - t
+        self._calls += 1
+        if self._calls >= 2 * (self.TRIALS + 1):
+            self.split = self._spent[1] < self._spent[0]
+        return out
+
+
 def _worker(argv: list[str]) -> int:        # pragma: no cover - runs in a child process
     if argv[:1] == ["build"] and len(argv) == 5:
         rc = build(Path(argv[1]), argv[2], Path(argv[3]), argv[4] == "wait")

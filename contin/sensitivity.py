@@ -212,34 +212,76 @@ def composed_flow(step: ca.Function, steps: int, weights: list[float] | None,
     of length ``h * weights[j]`` (``h`` without weights) from ``x0`` with the parameters
     ``P`` whose entries ``free`` are replaced by ``q``; the steps' error estimates ``E``
     (``1 x steps``); ``S = d vec(X) / d(x0, h, q)`` (``n steps x (n + 1 + nf)``)."""
+    return composed_parts(step, steps, weights, free, name, field, sequence, 1)[0][0]
+
+
+def composed_parts(step: ca.Function, steps: int, weights: list[float] | None,
+                   free: tuple[int, ...], name: str, field=None, sequence=None,
+                   parts: int = 1) -> list[tuple[ca.Function, list[int]]]:
+    """:func:`composed_flow` in up to ``parts`` parts that split its blocks of directions
+    between them, each ``(fn, columns)``: ``fn(x0, h, q, P) -> (X, E, S_j)`` with ``S_j``
+    the ``columns`` of ``S`` (the parts' columns in order make all of ``S``), each part
+    taking the steps once more (the nodes and errors are every part's).  The parts are
+    independent of each other: run side by side on threads
+    (:class:`contin.compiled.PartsEvaluator`), they give ``S`` bit for bit."""
     n, m, nf = step.size1_in(0), step.size1_in(2), len(free)
     d = n + 1 + nf
     if field is not None and sequence is not None and TANGENT_STEPS:
-        return _composed_tangent(field, sequence, n, m, steps, weights, free, name)
+        return _tangent_parts(field, sequence, n, m, steps, weights, free, name, parts)
     k = block_size(step.n_instructions(), d)
     blocks = math.ceil(d / k)
-    pad = blocks * k - d
     block = sensitivity_block(step, k)
-    # seeds that do not change along the flow: the step length's direction (times the
-    # step's weight) and the parameters' (the free ones' unit columns)
-    eh = ca.DM.zeros(1, d + pad)
-    eh[0, n] = 1.0
-    dp = ca.DM.zeros(m, d + pad)
-    for j, i in enumerate(free):
-        dp[i, n + 1 + j] = 1.0
-    # one step: (x, S, [h_k, w_k], p) -> (x1, S1, err, S1^T)
-    x, S, hw, p = ca.MX.sym("x", n), ca.MX.sym("S", n, d), ca.MX.sym("hw", 2), ca.MX.sym("p", m)
-    Sp = ca.horzcat(S, ca.MX.zeros(n, pad)) if pad else S
-    x1, err, S1 = block.map(blocks)(x, hw[0], p, Sp, hw[1] * eh, dp)
-    S1 = S1[:, :d]
-    one = ca.Function(f"{name}_step", [x, S, hw, p], [x1[:, 0], S1, err[:, 0], S1.T])
-    return _over_steps(one, n, m, steps, weights, free, name)
+    out = []
+    for j, (b0, b1) in enumerate(_shares(blocks, parts)):
+        cols = list(range(b0 * k, min(b1 * k, d)))
+        nb, nc = b1 - b0, len(cols)
+        pad = nb * k - nc
+        # seeds that do not change along the flow: the step length's direction (times the
+        # step's weight) and the parameters' (the free ones' unit columns)
+        eh = ca.DM.zeros(1, nb * k)
+        dp = ca.DM.zeros(m, nb * k)
+        for c, col in enumerate(cols):
+            if col == n:
+                eh[0, c] = 1.0
+            elif col > n:
+                dp[free[col - n - 1], c] = 1.0
+        # one step: (x, S, [h_k, w_k], p) -> (x1, S1, err, S1^T)
+        x, S, hw, p = ca.MX.sym("x", n), ca.MX.sym("S", n, nc), ca.MX.sym("hw", 2), ca.MX.sym("p", m)
+        Sp = ca.horzcat(S, ca.MX.zeros(n, pad)) if pad else S
+        x1, err, S1 = block.map(nb)(x, hw[0], p, Sp, hw[1] * eh, dp)
+        S1 = S1[:, :nc]
+        tag = name if parts == 1 else f"{name}_part{j}"
+        one = ca.Function(f"{tag}_step", [x, S, hw, p], [x1[:, 0], S1, err[:, 0], S1.T])
+        out.append((_over_steps(one, n, m, steps, weights, free, tag, _start_seeds(n, nf, cols)),
+                    cols))
+    return out
+
+
+def _shares(blocks: int, parts: int) -> list[tuple[int, int]]:
+    """``blocks`` split into at most ``parts`` consecutive ranges ``[b0, b1)`` of sizes
+    differing by at most one."""
+    parts = max(1, min(parts, blocks))
+    q, r = divmod(blocks, parts)
+    bounds = [0]
+    for j in range(parts):
+        bounds.append(bounds[-1] + q + (j < r))
+    return list(zip(bounds[:-1], bounds[1:]))
+
+
+def _start_seeds(n: int, nf: int, cols: list[int]) -> ca.DM:
+    """The columns ``cols`` of ``d(x0)/d(x0, h, q) = [I, 0]``."""
+    S0 = ca.DM.zeros(n, len(cols))
+    for c, col in enumerate(cols):
+        if col < n:
+            S0[col, c] = 1.0
+    return S0
 
 
 def _over_steps(one: ca.Function, n: int, m: int, steps: int, weights: list[float] | None,
-                free: tuple[int, ...], name: str) -> ca.Function:
+                free: tuple[int, ...], name: str, S0: ca.DM) -> ca.Function:
     """The composed flow ``(x0, h, q, P) -> (X, E, S)`` from one step's
-    ``(x, S, [h_k, w_k], p) -> (x1, S1, err, S1^T)``: a ``mapaccum`` over the steps."""
+    ``(x, S, [h_k, w_k], p) -> (x1, S1, err, S1^T)``: a ``mapaccum`` over the steps from
+    the seeds ``S0``."""
     nf = len(free)
     acc = one.mapaccum(f"{name}_steps", steps, [0, 1], [0, 1])
     a, b, q, P = ca.MX.sym("x0", n), ca.MX.sym("h"), ca.MX.sym("q", nf), ca.MX.sym("p", m)
@@ -247,30 +289,40 @@ def _over_steps(one: ca.Function, n: int, m: int, steps: int, weights: list[floa
     pe = ca.vertcat(*[q[slot[i]] if i in slot else P[i] for i in range(m)])
     w = ca.DM.ones(1, steps) if weights is None else ca.DM(weights).T
     HW = ca.vertcat(b * w, w)
-    S0 = ca.horzcat(ca.MX.eye(n), ca.MX.zeros(n, 1 + nf))      # d x0 / d(x0, h, q)
     X, _, E, ST = acc(a, S0, HW, ca.repmat(pe, 1, steps))
     return ca.Function(name, [a, b, q, P], [X, E, ST.T])
 
 
-def _composed_tangent(field, sequence, n: int, m: int, steps: int,
-                      weights: list[float] | None, free: tuple[int, ...],
-                      name: str) -> ca.Function:
-    """:func:`composed_flow` for an explicit step: per step one call of the stage
-    function, the start state's tangent blocks (mapped over its directions) and one block
-    for the step length's and the free parameters' directions, on its stage data."""
-    nf, d = len(free), n + 1 + len(free)
+def _tangent_parts(field, sequence, n: int, m: int, steps: int,
+                   weights: list[float] | None, free: tuple[int, ...],
+                   name: str, parts: int) -> list[tuple[ca.Function, list[int]]]:
+    """:func:`composed_parts` for an explicit step: per step one call of the stage
+    function, the start state's tangent blocks (mapped over the part's share of its
+    directions) and, in the last part, one block for the step length's and the free
+    parameters' directions, on its stage data."""
+    nf = len(free)
     stage, block_x, k, block_hq = _tangent_flow(field, sequence, n, m, free)
-    blocks = math.ceil(n / k)
-    pad = blocks * k - n
     eh = ca.DM.zeros(1, 1 + nf)
     eh[0, 0] = 1.0
     dq = ca.DM.zeros(nf, 1 + nf)
     for j in range(nf):
         dq[j, 1 + j] = 1.0
-    x, S, hw, p = ca.MX.sym("x", n), ca.MX.sym("S", n, d), ca.MX.sym("hw", 2), ca.MX.sym("p", m)
-    Sx = ca.horzcat(S[:, :n], ca.MX.zeros(n, pad)) if pad else S[:, :n]
-    x1, err, D = stage(x, hw[0], p)
-    S1x = block_x.map(blocks)(D, hw[0], Sx)
-    S1 = ca.horzcat(S1x[:, :n] if pad else S1x, block_hq(D, hw[0], S[:, n:], hw[1] * eh, dq))
-    one = ca.Function(f"{name}_step", [x, S, hw, p], [x1, S1, err, S1.T])
-    return _over_steps(one, n, m, steps, weights, free, name)
+    shares = _shares(math.ceil(n / k), parts)
+    out = []
+    for j, (b0, b1) in enumerate(shares):
+        last = j == len(shares) - 1
+        xcols = list(range(b0 * k, min(b1 * k, n)))
+        cols = xcols + (list(range(n, n + 1 + nf)) if last else [])
+        nb, nx = b1 - b0, len(xcols)
+        pad = nb * k - nx
+        x, S, hw, p = ca.MX.sym("x", n), ca.MX.sym("S", n, len(cols)), ca.MX.sym("hw", 2), ca.MX.sym("p", m)
+        Sx = ca.horzcat(S[:, :nx], ca.MX.zeros(n, pad)) if pad else S[:, :nx]
+        x1, err, D = stage(x, hw[0], p)
+        S1x = block_x.map(nb)(D, hw[0], Sx)
+        S1x = S1x[:, :nx] if pad else S1x
+        S1 = ca.horzcat(S1x, block_hq(D, hw[0], S[:, nx:], hw[1] * eh, dq)) if last else S1x
+        tag = name if parts == 1 else f"{name}_part{j}"
+        one = ca.Function(f"{tag}_step", [x, S, hw, p], [x1, S1, err, S1.T])
+        out.append((_over_steps(one, n, m, steps, weights, free, tag, _start_seeds(n, nf, cols)),
+                    cols))
+    return out

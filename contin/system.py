@@ -112,7 +112,12 @@ class System:
         key = ("kernel", tuple(self.free_idx), tuple(self.pinned), len(self.p))
         ev = problem._steppers.get(key)
         if ev is None or ev._fn is not self._kernel_fn:
-            ev = problem._steppers[key] = compiled.Evaluator(self._kernel_fn)
+            # a composed kernel whose flows split: evaluated in parts on threads
+            split = (problem.kernel_parts(tuple(self.free_idx), tuple(self.pinned),
+                                          compiled.threads())
+                     if self._composed and compiled.threads() > 1 else None)
+            ev = problem._steppers[key] = (compiled.Evaluator(self._kernel_fn) if split is None
+                                           else compiled.PartsEvaluator(self._kernel_fn, *split))
         self._kernel = ev
         self._n_active = len(self.active)
         self._stepper: _Buffered | None = None
@@ -212,11 +217,14 @@ class System:
             key = ("step", tuple(self.free_idx), tuple(self.pinned), len(self.p))
             if key not in cache:
                 residual = self.problem.residual(tuple(self.free_idx), tuple(self.pinned))
-                cache[key] = (_Buffered(self._step_function(CORRECTOR_ITERATIONS)) if residual is None
-                              else (_Buffered(self._chord_function(residual, CHORD_ITERATIONS))))
-                cache[key].chord = residual is not None
                 values = None if residual is None else self.problem.values(
                     tuple(self.free_idx), tuple(self.pinned))
+                # the chord's steps end on the values; the kernel at a step's solution is
+                # evaluated after it (evaluate: in parts, on threads), where it is due
+                cache[key] = (_Buffered(self._step_function(CORRECTOR_ITERATIONS)) if residual is None
+                              else _Buffered(self._chord_function(residual, CHORD_ITERATIONS,
+                                                                  values, corrections=0)))
+                cache[key].chord = residual is not None
                 cache[key].broyden = None if values is None else _Buffered(
                     self._chord_function(residual, CHORD_ITERATIONS, values))
             self._stepper = cache[key]
@@ -242,18 +250,14 @@ class System:
         state = 1 if head[0] > 0 else (0 if head[0] == 0 else -1)
         z, t_new, turn, M, bend = out[6:6 + d], out[6 + d:o], head[3], out[o:o + m], out[len(out) - d:]
         if chord:
-            self.residuals += it + (1 + TANGENT_CORRECTIONS if broyden else 0)
-            self.evaluations += not broyden
+            self.residuals += it + 1 + (TANGENT_CORRECTIONS if broyden else 0)
             J = out[end - 1 - n * d:end - 1].reshape((n, d), order="F")
             # in Newton's units (see _chord_function); a step not converged has used its
             # share of max_iter
             it = int(out[end - 1]) if state == 1 else min(max_iter - 1, (it + 1) // 2)
             end -= n * d + 1
             X = out[o + m:end]
-            if not broyden:
-                # the Jacobian at z, for the next step's chord (from z, where it is accepted)
-                self._keep_jacobian(z, J, 0, M, X)
-            elif state == 1 and self._changed(M, My, X, By):
+            if state == 1 and (not broyden or self._changed(M, My, X, By)):
                 # the kernel at z: its exact Jacobian, tangent, turn and curvature
                 _, J, M, _, X = self.evaluate(z)
                 t_new, turn, bend = self._tangent(J, t, ds)
@@ -387,7 +391,8 @@ class System:
         return ca.vertcat(state, count, zmax, body), extra, J, bend
 
     def _chord_function(self, residual: ca.Function, iterations: int,
-                        values: ca.Function | None = None) -> ca.Function:
+                        values: ca.Function | None = None,
+                        corrections: int = TANGENT_CORRECTIONS) -> ca.Function:
         """The fused step of :meth:`step` with the chord corrector: ``(y, t, ds, c, s, p,
         tol, max_iter, J) -> `` the outputs of :meth:`_step_function` with ``vec(G_y)`` at
         the solution before the curvature."""
@@ -478,7 +483,7 @@ class System:
             tn = tn / ca.norm_2(tn)
             G0 = V[:n]
             eps = DIFFERENCE * (1 + ca.mmax(ca.fabs(z / s)))
-            for _ in range(TANGENT_CORRECTIONS):
+            for _ in range(corrections):
                 Jt = (R(z + eps * tn * s, p) - G0) / eps
                 Js = Js + ca.mtimes(Jt - ca.mtimes(Js, tn), tn.T)
                 tn = ca.solve(ca.vertcat(Js, t.T), e, "qr")

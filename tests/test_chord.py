@@ -106,21 +106,29 @@ def test_broyden_tangents_are_the_kernels(chain, monkeypatch):
 def test_a_sign_change_evaluates_the_kernel(chain, monkeypatch):
     """A step over which a monitor changes sign ends on the kernel's exact Jacobian (the
     trace checks and locates the special point from there)."""
-    seen, changed = {}, []
+    changed = []
+    plain = system_mod.System.step
 
-    def record(system, a, out, kernel):
-        y, z, M, state = a[0], out[0], out[5], out[7]
-        if state != 1 or M is None:
-            return
-        My = seen.get((id(system), y.tobytes()))
-        if My is not None and np.any((np.asarray(M) > 0) != (My > 0)):
-            changed.append(kernel)
-        seen[(id(system), z.tobytes())] = np.asarray(M)
-    _recorded(monkeypatch, record)
+    def step(self, *a, **k):
+        # the monitors at the step's start, as the system knows them (a step's, a
+        # kernel evaluation's, Newton's)
+        y = a[0]
+        My = next((e[3] for e in self._jac if e[0] == y.tobytes()), None)
+        e0 = self.evaluations
+        out = plain(self, *a, **k)
+        M, state = out[5], out[7]
+        if state == 1 and M is not None and My is not None and \
+                np.any((np.asarray(M) > 0) != (np.asarray(My) > 0)):
+            changed.append(self.evaluations - e0)
+        return out
+    monkeypatch.setattr(system_mod.System, "step", step)
     continuation._PROBLEMS.clear()
-    f = continuation.locate_fold(chain, "Omega2")
+    # a branch through the fold (a fold search from 3 reaches it, with this engine, by a
+    # chord that stops contracting and Newton's iterations: no step of the chord there)
+    b = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 7.0)
     continuation._PROBLEMS.clear()
-    assert abs(f.value - 4.7277157467) < 1e-9
+    assert [sp.label for sp in b.special] == ["fold"]
+    assert abs(b.special[0].value - 4.7277157467) < 1e-9
     assert changed and all(k >= 1 for k in changed), changed
 
 

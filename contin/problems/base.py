@@ -26,7 +26,7 @@ from .. import compiled
 from ..errors import ContinError, ModelError
 from ..flow import IntegrationOptions, SegmentPlan, differentiates_lifted, lifting
 from ..model import HybridModel
-from ..sensitivity import composed_flow
+from ..sensitivity import composed_flow, composed_parts
 from .segments import Watch, interior_minimum, kinks, lower_bound_sx, touching
 
 
@@ -124,6 +124,25 @@ def _rows(F: ca.SX, M: ca.SX, pinned: tuple[int, ...],
     """``G = [F; M[pinned]]`` and the tracked monitors ``M[active]``."""
     G = ca.vertcat(F, *[M[k] for k in pinned])
     return G, (ca.vertcat(*[M[k] for k in active]) if active else ca.SX(0, 1))
+
+
+def _joined(U, P, st, flows, direct, ng: int, nf: int) -> ca.MX:
+    """The composed kernel's output column from the flows' ``(X, E, S)``: the direct
+    part's values and derivatives, with the nodes' sensitivities joined by the chain rule
+    (``st``: the start states' and step lengths' values and derivatives, per flow)."""
+    nodes, sens = [], []
+    for k, (Xk, Ek, Sk) in enumerate(flows):
+        dxh = st[3 * k + 2]
+        nodes += [Xk, Ek]
+        # d(x0, h, free p)/dy: the start's derivatives, and the identity on the free p
+        dy = ca.vertcat(dxh, ca.horzcat(ca.MX(nf, U.shape[0]), ca.MX.eye(nf)))
+        sens.append((Sk, dy))
+    Gm, Jd, Xm, *Jz = direct(U, P, *nodes)
+    J = Jd
+    for Jk, (Sk, dy) in zip(Jz, sens):
+        # the nodes' sensitivities where the outputs depend on them (Jk is sparse)
+        J = J + ca.mtimes(ca.mtimes(Jk, Sk), dy)
+    return ca.vertcat(Gm[:ng], ca.vec(J[:ng, :]), Gm[ng:], ca.vec(J[ng:, :]), Xm)
 
 
 class _Shared:
@@ -368,6 +387,25 @@ class Problem:
         rule joins the two.  None where the problem's expressions differentiate a flow
         themselves (e.g. a monodromy matrix in a monitor), which the lifted form cannot
         represent: the direct (``SX`` call-node) kernel serves there."""
+        pieces = self._pieces(tuple(free), tuple(pinned))
+        if pieces is None:
+            return None
+        used, starts, direct, ng = pieces
+        U, P = ca.MX.sym("u", self.n), ca.MX.sym("p", self._built.psym.shape[0])
+        st = starts(U, P) if used else []
+        st = [st] if not isinstance(st, (list, tuple)) else st
+        q = ca.vertcat(*[P[i] for i in free])
+        flows = []
+        for k, fl in enumerate(used):
+            flow = composed_flow(fl.step, fl.steps, fl.weights, free, f"flow{k}", fl.field,
+                                 fl.sequence)
+            flows.append(flow(st[3 * k], st[3 * k + 1], q, P))
+        return ca.Function(name, [U, P], [_joined(U, P, st, flows, direct, ng, len(free))])
+
+    def _pieces(self, free: tuple[int, ...], pinned: tuple[int, ...]):
+        """``(used, starts, direct, ng)`` of :meth:`_composed_kernel` (the flows the
+        outputs use; their start states and step lengths with derivatives in ``y``; the
+        direct part; the rows of ``G``), or None where the kernel is not composed."""
         if self._twin is None:
             u, flows, F, M, extra = self._lifted_twin(marked=True)
             probe = ca.Function("probe", [u, self._built.psym, *[a for fl in flows for a in (fl.Z, fl.E)]],
@@ -393,28 +431,48 @@ class Problem:
         # each flow's start state and step length, with their derivatives in y
         starts = ca.Function("starts", [u, p], [a for fl in used for a in
                                                 (fl.x0, fl.h, ca.jacobian(ca.vertcat(fl.x0, fl.h), y))])
-        U, P = ca.MX.sym("u", u.shape[0]), ca.MX.sym("p", p.shape[0])
-        nf = len(free)
-        st = starts(U, P) if used else []
+        return used, starts, direct, G.shape[0]
+
+    def kernel_parts(self, free: tuple[int, ...], pinned: tuple[int, ...],
+                     parts: int) -> tuple | None:
+        """:meth:`kernel` of a composed problem split for evaluation on ``parts`` threads
+        (:class:`contin.compiled.PartsEvaluator`): ``(pre, groups, post)`` with
+        ``pre(u, p) -> [x0_k, h_k for each flow k; q]``, ``groups[j]``, the ``j``-th parts of
+        the flows, as ``(k, fn)`` with ``fn(x0_k, h_k, q, p) -> (X, E, S_kj)``
+        (:func:`contin.sensitivity.composed_parts`), and
+        ``post(u, p, [X_k, E_k, S_k0, S_k1, ...] for each k) -> kernel(u, p)``, bit for bit;
+        None where the kernel is not composed or no flow splits."""
+        key = ("parts", tuple(free), tuple(pinned), parts)
+        if key in self._kernels:
+            return self._kernels[key]
+        pieces = self._pieces(tuple(free), tuple(pinned)) if self.stepwise else None
+        if pieces is None or not pieces[0]:
+            self._kernels[key] = None
+            return None
+        used, starts, direct, ng = pieces
+        split = [composed_parts(fl.step, fl.steps, fl.weights, free, f"flow{k}", fl.field,
+                                fl.sequence, parts) for k, fl in enumerate(used)]
+        if all(len(sp) == 1 for sp in split):
+            self._kernels[key] = None
+            return None
+        U, P = ca.MX.sym("u", self.n), ca.MX.sym("p", self._built.psym.shape[0])
+        st = starts(U, P)
         st = [st] if not isinstance(st, (list, tuple)) else st
-        nodes, sens = [], []
-        for k, fl in enumerate(used):
-            x0, h, dxh = st[3 * k: 3 * k + 3]
-            flow = composed_flow(fl.step, fl.steps, fl.weights, free, f"flow{k}", fl.field,
-                                 fl.sequence)
-            Xk, Ek, Sk = flow(x0, h, ca.vertcat(*[P[i] for i in free]), P)
-            nodes += [Xk, Ek]
-            # d(x0, h, free p)/dy: the start's derivatives, and the identity on the free p
-            dy = ca.vertcat(dxh, ca.horzcat(ca.MX(nf, u.shape[0]), ca.MX.eye(nf)))
-            sens.append((Sk, dy))
-        Gm, Jd, Xm, *Jz = direct(U, P, *nodes)
-        J = Jd
-        for Jk, (Sk, dy) in zip(Jz, sens):
-            # the nodes' sensitivities where the outputs depend on them (Jk is sparse)
-            J = J + ca.mtimes(ca.mtimes(Jk, Sk), dy)
-        ng = G.shape[0]
-        out = ca.vertcat(Gm[:ng], ca.vec(J[:ng, :]), Gm[ng:], ca.vec(J[ng:, :]), Xm)
-        return ca.Function(name, [U, P], [out])
+        q = ca.vertcat(*[P[i] for i in free])
+        pre = ca.Function("kernel_pre", [U, P], [a for k in range(len(used))
+                                                 for a in (st[3 * k], st[3 * k + 1])] + [q])
+        groups = [[(k, sp[j][0]) for k, sp in enumerate(split) if j < len(sp)]
+                  for j in range(max(len(sp) for sp in split))]
+        ins, flows = [U, P], []
+        for k, sp in enumerate(split):
+            n = used[k].x0.shape[0]
+            X, E = ca.MX.sym(f"X{k}", n, used[k].steps), ca.MX.sym(f"E{k}", 1, used[k].steps)
+            Ss = [ca.MX.sym(f"S{k}_{j}", n * used[k].steps, len(cols)) for j, (_, cols) in enumerate(sp)]
+            ins += [X, E, *Ss]
+            flows.append((X, E, ca.horzcat(*Ss)))
+        post = ca.Function("kernel_post", ins, [_joined(U, P, st, flows, direct, ng, len(free))])
+        self._kernels[key] = (pre, groups, post)
+        return self._kernels[key]
 
     def residual(self, free: tuple[int, ...], pinned: tuple[int, ...] = ()) -> ca.Function | None:
         """``(u, p) -> G`` (the first rows of :meth:`kernel`'s output, no derivatives) for a
