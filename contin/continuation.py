@@ -205,7 +205,7 @@ def _run(system: System, y0: np.ndarray, direction: float, limits: list[tuple[fl
             break
         # re-plan where the estimate grew too large, go on from the last accepted point
         z = tr.refine_at
-        _, _, _, _, X = system.evaluate(z)
+        X = system.extras(z)
         try:
             finer = planned(system.problem, z[: system.n_u], system.params(z), X, along=True)
         except NoSolution as e:

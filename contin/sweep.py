@@ -368,7 +368,14 @@ def local_pool(workers: int | None = None) -> cf.ProcessPoolExecutor:
     n = workers or os.cpu_count() or 1
     if not isinstance(n, int) or n < 1:
         raise OptionError(f"workers must be a positive integer, got {workers!r}")
-    return cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+    return cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
+                                  initializer=_one_thread)
+
+
+def _one_thread() -> None:
+    """A local worker's kernels on one thread (the workers already use the cores), unless
+    ``CONTIN_THREADS`` says otherwise."""
+    os.environ.setdefault("CONTIN_THREADS", "1")
 
 
 class _Progress(_Bar):

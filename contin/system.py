@@ -502,6 +502,16 @@ class System:
         G, J, _, _, _ = self.evaluate(y)
         return newton_defect(G, J, y)
 
+    def extras(self, y: np.ndarray) -> np.ndarray:
+        """The extra outputs ``X`` of :meth:`evaluate` at ``y``: from the values without
+        derivatives where the kernel is composed (:meth:`Problem.values`), else from the
+        kernel."""
+        values = self.problem.values(tuple(self.free_idx), tuple(self.pinned)) if self._composed else None
+        if values is None:
+            return self.evaluate(y)[4]
+        out = np.asarray(values(y[: self.n_u], self.params(y))).ravel()
+        return out[self.n_eq + self._n_active:]
+
     def evaluate(self, y: np.ndarray):
         """``(G, G_y, M, M_y, X)`` at ``y`` for the active monitors (one CasADi call);
         ``X`` holds the problem's extra outputs (segment error estimates and watch values,

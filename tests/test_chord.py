@@ -237,3 +237,14 @@ def test_a_summary_alone_is_the_point_datas(chain):
     for k in full:
         assert np.array_equal(full[k], alone[k], equal_nan=True), k
     assert b.point_summary(2) == {k: float(v[2]) for k, v in full.items()}
+
+
+def test_extras_from_the_values_are_the_kernels(chain):
+    """System.extras (a re-plan's error estimates and watches, from the values without
+    derivatives) is the kernel's extra outputs, bit for bit."""
+    b = continuation.branch(chain, "stick-slip", "Omega2", 3.0, 3.01)
+    s = system_mod.System(b._problem, chain.values, ["Omega2"])
+    y = np.concatenate([np.asarray(b.U[-1]), [b.values()[-1]]])
+    X = s.extras(y)
+    assert X.size == b._problem.n_extra and np.any(X != 0)
+    assert np.array_equal(X, s.evaluate(y)[4])

@@ -154,3 +154,15 @@ def test_a_forked_child_gets_its_own_pool(monkeypatch):
     pid = os.getpid()
     monkeypatch.setattr(os, "getpid", lambda: pid + 1)
     assert compiled._pool(1) is not pool
+
+
+def test_local_sweep_workers_use_one_thread(monkeypatch):
+    import os
+    from contin import sweep
+    env = {k: v for k, v in os.environ.items() if k != "CONTIN_THREADS"}
+    monkeypatch.setattr(os, "environ", env)
+    sweep._one_thread()
+    assert compiled.threads() == 1
+    env["CONTIN_THREADS"] = "2"
+    sweep._one_thread()                     # the user's setting stays
+    assert compiled.threads() == 2
