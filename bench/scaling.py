@@ -115,6 +115,15 @@ def plans():
         for _ in range(3):
             ev(u0, p0)
         out["kernel_ms"] = (time.perf_counter() - t) / 3 * 1e3
+        from contin import compiled
+        split = big.kernel_parts((m.index("Omega2"),), (), compiled.threads())
+        if split is not None:
+            pe = compiled.PartsEvaluator(kern, *split)
+            pe.parts(u0, p0)
+            t = time.perf_counter()
+            for _ in range(3):
+                pe.parts(u0, p0)
+            out["kernel_parts_ms"] = (time.perf_counter() - t) / 3 * 1e3
     return [str(x) for x in big.plan]
 try:
     out["build_model_s"], m = timed(lambda: lumped_drillstring.model(N=N, Omega2=start))
@@ -315,8 +324,10 @@ def decomposition(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def kernel_size(x: dict[str, Any]) -> str:
     n, form, ms = x.get("kernel_instructions"), x.get("kernel_form"), x.get("kernel_ms")
+    pm = x.get("kernel_parts_ms")
     parts = ([f"largest SX kernel {n:,} instructions"] if n else []) + ([form] if form else []) + \
-        ([f"one kernel call {fmt_ms(ms)}"] if ms is not None else [])
+        ([f"one kernel call {fmt_ms(ms)}"] if ms is not None else []) + \
+        ([f"in parts on threads {fmt_ms(pm)}"] if pm is not None else [])
     return f" ({'; '.join(parts)})" if parts else ""
 
 

@@ -209,6 +209,7 @@ class Problem:
         # instance of an identical model, whose symbols differ)
         self._u, self._p, self._F, self._M = u, p, F, M
         self._kernels: dict[tuple, ca.Function] = {}
+        self._kernel_parts: dict[tuple, tuple | None] = {}      # Problem.kernel_parts'
         self._residuals: dict[tuple, ca.Function | None] = {}     # Problem.residual's
         # a flow built stepwise (flow.IntegrationOptions.form): the kernel composes the
         # lifted flows with mapaccum (see kernel)
@@ -442,18 +443,18 @@ class Problem:
         (:func:`contin.sensitivity.composed_parts`), and
         ``post(u, p, [X_k, E_k, S_k0, S_k1, ...] for each k) -> kernel(u, p)``, bit for bit;
         None where the kernel is not composed or no flow splits."""
-        key = ("parts", tuple(free), tuple(pinned), parts)
-        if key in self._kernels:
-            return self._kernels[key]
+        key = (tuple(free), tuple(pinned), parts)
+        if key in self._kernel_parts:
+            return self._kernel_parts[key]
         pieces = self._pieces(tuple(free), tuple(pinned)) if self.stepwise else None
         if pieces is None or not pieces[0]:
-            self._kernels[key] = None
+            self._kernel_parts[key] = None
             return None
         used, starts, direct, ng = pieces
         split = [composed_parts(fl.step, fl.steps, fl.weights, free, f"flow{k}", fl.field,
                                 fl.sequence, parts) for k, fl in enumerate(used)]
         if all(len(sp) == 1 for sp in split):
-            self._kernels[key] = None
+            self._kernel_parts[key] = None
             return None
         U, P = ca.MX.sym("u", self.n), ca.MX.sym("p", self._built.psym.shape[0])
         st = starts(U, P)
@@ -471,8 +472,8 @@ class Problem:
             ins += [X, E, *Ss]
             flows.append((X, E, ca.horzcat(*Ss)))
         post = ca.Function("kernel_post", ins, [_joined(U, P, st, flows, direct, ng, len(free))])
-        self._kernels[key] = (pre, groups, post)
-        return self._kernels[key]
+        self._kernel_parts[key] = (pre, groups, post)
+        return self._kernel_parts[key]
 
     def residual(self, free: tuple[int, ...], pinned: tuple[int, ...] = ()) -> ca.Function | None:
         """``(u, p) -> G`` (the first rows of :meth:`kernel`'s output, no derivatives) for a
