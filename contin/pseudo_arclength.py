@@ -266,7 +266,11 @@ def _start(system: System, y0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     memo = system.__dict__.get("_trace_start")
     if memo is None or memo[0] != key:
         _, J, M, Mj, X = system.evaluate(y0)
-        memo = system._trace_start = (key, M, X, tangent(J, system.scale, None), Mj)
+        memo = system._trace_start = (key, M, X, tangent(J, system.scale, None), Mj, J)
+    elif system._composed:
+        # the chord's first step from y0 reads the Jacobian there (System._jacobian_at),
+        # which later steps may have pushed out since
+        system._keep_jacobian(y0, memo[5], 0, memo[1], memo[2])
     return memo[1].copy(), memo[2].copy(), memo[3].copy(), memo[4].copy()
 
 
