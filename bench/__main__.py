@@ -56,12 +56,14 @@ CLOSE = {
     "scaling": "the fit is set by the N = 1 -> 2 jump: N = 1 is the pendulum, without an "
                "internal mode (12 unrolled steps a segment, a kernel call 15 us, Newton's method), "
                "N = 2 the first composed kernel (104 macro steps, a kernel call 0.34 ms); over "
-               "N >= 2 the fold grows as N^1.4.  At N = 16 a fold's 84 chord steps are most of "
+               "N >= 2 the fold grows as N^1.4.  At N = 16 a fold's 85 chord steps are most of "
                "it: one in four ends on a kernel evaluation (a step costs ~N^2, the flow's "
                "derivative in 2N + 2 directions, and the steps grow ~N with the chain's fastest "
-               "internal mode), the others on residuals only (Broyden steps); locate's look "
+               "internal mode; from N = 8 the kernel runs in parts on two threads), the others "
+               "on residuals only (Broyden steps, about half of the fold now); locate's look "
                "downwards, for a nearer fold, is about half of it.  Below N^2 over 1..16 needs "
-               "large-N folds about 1.2 times cheaper again: bench/README.md, session 9",
+               "large-N folds about 1.2 times cheaper again, i.e. cheaper residuals: "
+               "bench/README.md, sessions 9 and 10",
 }
 
 
