@@ -194,7 +194,9 @@ class System:
         step that reached ``y``), corrected by Broyden's rank-one updates along the
         prediction and along each update, residuals only, up to
         ``CHORD_ITERATIONS`` (no more than ``2 max_iter``), then one kernel evaluation at
-        the solution for its tangent and monitors (exact there).  Up to ``BROYDEN_STEPS``
+        the solution for its tangent and monitors (exact there; after the fused call, so
+        that a kernel in parts runs on threads: :class:`contin.compiled.PartsEvaluator`).
+        Up to ``BROYDEN_STEPS``
         chord steps in a row end instead on a Broyden step: the Jacobian the updates left,
         its tangent corrected ``TANGENT_CORRECTIONS`` times by the residual's differences
         along it, and the values without derivatives (:meth:`Problem.values`: residual,
@@ -390,12 +392,12 @@ class System:
         bend = ca.if_else(ds > 0, dt - ca.dot(dt, tn) * tn, ca.DM.zeros(d))
         return ca.vertcat(state, count, zmax, body), extra, J, bend
 
-    def _chord_function(self, residual: ca.Function, iterations: int,
-                        values: ca.Function | None = None,
+    def _chord_function(self, residual: ca.Function, iterations: int, values: ca.Function,
                         corrections: int = TANGENT_CORRECTIONS) -> ca.Function:
         """The fused step of :meth:`step` with the chord corrector: ``(y, t, ds, c, s, p,
         tol, max_iter, J) -> `` the outputs of :meth:`_step_function` with ``vec(G_y)`` at
-        the solution before the curvature."""
+        the solution before the curvature: the values there (``values``) and the Jacobian
+        the updates left, its tangent corrected ``corrections`` times."""
         d, n, n_u = self.dim, self.n_eq, self.n_u
         y, t, c, s = (ca.MX.sym(name, d) for name in ("y", "t", "c", "s"))
         ds, tol, kmax = ca.MX.sym("ds"), ca.MX.sym("tol"), ca.MX.sym("max_iter")
@@ -468,29 +470,26 @@ class System:
             pe = ca.if_else(going, e, pe)
             e = ca.if_else(going, kappa * e * e, e)
         newton = ca.if_else(count > 1, newton, 1)
-        if values is None:
-            out = ca.densify(self._kernel_fn(z[:n_u], with_free(z, p)))
-        else:
-            # the values at the solution, and the Jacobian the updates left there (the
-            # secant condition along the last update holds): no derivatives evaluated
-            V = values(z[:n_u], with_free(z, p))
-            # the scaled Jacobian the updates left, corrected along the tangent by the
-            # residual's derivative there (differences of the exact residual), and the
-            # tangent of the corrected one, TANGENT_CORRECTIONS times
-            Js = ca.reshape(v[2 * d + 1:], d, d)[:n, :] * ca.repmat(s.T, n, 1)
-            e = ca.vertcat(ca.DM.zeros(n), 1.0)
+        # the values at the solution, and the Jacobian the updates left there (the
+        # secant condition along the last update holds): no derivatives evaluated
+        V = values(z[:n_u], with_free(z, p))
+        # the scaled Jacobian the updates left, corrected along the tangent by the
+        # residual's derivative there (differences of the exact residual), and the
+        # tangent of the corrected one, TANGENT_CORRECTIONS times
+        Js = ca.reshape(v[2 * d + 1:], d, d)[:n, :] * ca.repmat(s.T, n, 1)
+        e = ca.vertcat(ca.DM.zeros(n), 1.0)
+        tn = ca.solve(ca.vertcat(Js, t.T), e, "qr")
+        tn = tn / ca.norm_2(tn)
+        G0 = V[:n]
+        eps = DIFFERENCE * (1 + ca.mmax(ca.fabs(z / s)))
+        for _ in range(corrections):
+            Jt = (R(z + eps * tn * s, p) - G0) / eps
+            Js = Js + ca.mtimes(Jt - ca.mtimes(Js, tn), tn.T)
             tn = ca.solve(ca.vertcat(Js, t.T), e, "qr")
             tn = tn / ca.norm_2(tn)
-            G0 = V[:n]
-            eps = DIFFERENCE * (1 + ca.mmax(ca.fabs(z / s)))
-            for _ in range(corrections):
-                Jt = (R(z + eps * tn * s, p) - G0) / eps
-                Js = Js + ca.mtimes(Jt - ca.mtimes(Js, tn), tn.T)
-                tn = ca.solve(ca.vertcat(Js, t.T), e, "qr")
-                tn = tn / ca.norm_2(tn)
-            Jb = Js / ca.repmat(s.T, n, 1)
-            m = self._n_active
-            out = ca.vertcat(V[:n], ca.vec(Jb), V[n:n + m], ca.MX(m * d, 1), V[n + m:])
+        Jb = Js / ca.repmat(s.T, n, 1)
+        m = self._n_active
+        out = ca.vertcat(V[:n], ca.vec(Jb), V[n:n + m], ca.MX(m * d, 1), V[n + m:])
         head, extra, J, bend = self._step_outputs(z, last, out, conv, count, y_pred, t, s, ds)
         return ca.Function("chord_step", [y, t, ds, c, s, p, tol, kmax, Jy],
                            [ca.densify(ca.vertcat(head, extra, ca.vec(J), newton, bend))])
